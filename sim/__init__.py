@@ -1,0 +1,1 @@
+"""uvms.sim: the plant (parameters, kinematics, dynamics, hydrodynamics, thrusters, contact, sensors, integrator)."""
