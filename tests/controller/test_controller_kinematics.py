@@ -15,7 +15,7 @@ from uvms.controller.kinematics import (
     tool_pose_body,
 )
 
-from _helpers import expm_so3, log_so3, random_rotation
+from _ctrl_helpers import expm_so3, log_so3, random_rotation
 
 KIN = paper_arm_kinematics()
 
