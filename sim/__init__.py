@@ -1,1 +1,1 @@
-"""uvms.sim: the plant (parameters, kinematics, dynamics, hydrodynamics, thrusters, contact, sensors, integrator)."""
+"""uvms.sim: the plant (parameters, dynamics, hydrodynamics, thrusters, contact, sensors)."""

@@ -1,0 +1,350 @@
+"""Measurement models: what the controller sees of the plant's true signals.
+
+The paper (section 4.1) adds "bounded measurement noise of normal distribution with 5% standard
+deviation"; its tank (section 4.2) measures the contact force as the sum of 4 load cells at the
+panel's corners. Two force sensors are modelled: a wrist force sensor on the tool ("wrist") and
+the panel's 4 load cells ("loadcells"). Noise choices:
+
+- Forces and velocities get multiplicative noise y = x (1 + s n), s = ``relative_std``: the
+  paper's "5 % standard deviation" is relative to the signal.
+- Positions, attitude and joint angles get absolute noise: a relative error on a position
+  depends on where the world origin happens to be, so it would be meaningless there.
+- "Bounded": every normal draw n is truncated at +-``truncate_sigma`` (3 by default) by
+  rejection, so no sample lies beyond truncate_sigma standard deviations. ``relative_std`` (and
+  the other stds) are the parent normal's; the truncated draws' std is slightly smaller
+  (0.98658 of it at 3 sigma, see ``truncated_normal_std``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SENSOR_KINDS = ("wrist", "loadcells")
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """Sensor noise and electronics. All zero / inf (the defaults) is an ideal sensor.
+
+    Attributes:
+        relative_std: multiplicative Gaussian std on force and velocity signals (-), y = x(1+s n).
+        position_std_m: absolute Gaussian std on each vehicle position component, m.
+        attitude_std_rad: std of each component of a small random rotation vector applied to
+            the vehicle attitude (in body axes), rad.
+        joint_std_rad: absolute Gaussian std on each joint angle, rad.
+        force_bias_N: constant bias on the measured normal force, N (split as bias/4 per load
+            cell).
+        force_lowpass_hz: cut-off of the force sensor's first-order anti-alias filter, Hz
+            (0 = no filter).
+        force_range_N: force saturation, N: +-range per wrist axis, +-range/4 per load cell
+            (inf = none).
+        truncate_sigma: the normal draws are truncated at +-truncate_sigma (the paper's
+            "bounded" noise), in standard deviations (> 0).
+    """
+
+    relative_std: float = 0.0
+    position_std_m: float = 0.0
+    attitude_std_rad: float = 0.0
+    joint_std_rad: float = 0.0
+    force_bias_N: float = 0.0
+    force_lowpass_hz: float = 0.0
+    force_range_N: float = math.inf
+    truncate_sigma: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "relative_std",
+            "position_std_m",
+            "attitude_std_rad",
+            "joint_std_rad",
+            "force_lowpass_hz",
+        ):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+            object.__setattr__(self, name, value)
+        bias = float(self.force_bias_N)
+        if not math.isfinite(bias):
+            raise ValueError(f"force_bias_N must be finite, got {bias}")
+        object.__setattr__(self, "force_bias_N", bias)
+        rng_n = float(self.force_range_N)
+        if math.isnan(rng_n) or rng_n <= 0.0:
+            raise ValueError(f"force_range_N must be > 0 (inf = no saturation), got {rng_n}")
+        object.__setattr__(self, "force_range_N", rng_n)
+        c = float(self.truncate_sigma)
+        if not (math.isfinite(c) and c > 0.0):
+            raise ValueError(f"truncate_sigma must be finite and > 0, got {c}")
+        object.__setattr__(self, "truncate_sigma", c)
+
+
+_DEFAULT_CORNERS = ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))
+
+
+@dataclass(frozen=True)
+class LoadCellLayout:
+    """The 4 load cells under the panel's corners.
+
+    Attributes:
+        corners_yz_m: 4 corner positions (y, z) on the panel, world axes, m, in cell order. They
+            must form an axis-aligned rectangle. Default: a 1.0 m x 1.0 m panel centred at the
+            world origin (our choice; the paper does not give the panel's size).
+    """
+
+    corners_yz_m: tuple[tuple[float, float], ...] = _DEFAULT_CORNERS
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.corners_yz_m, dtype=float)
+        if c.shape != (4, 2) or not np.all(np.isfinite(c)):
+            raise ValueError(
+                f"corners_yz_m must be 4 finite (y, z) pairs, got {self.corners_yz_m!r}"
+            )
+        ys = sorted(set(c[:, 0].tolist()))
+        zs = sorted(set(c[:, 1].tolist()))
+        corners = {(float(y), float(z)) for y, z in c}
+        if len(ys) != 2 or len(zs) != 2 or corners != {(y, z) for y in ys for z in zs}:
+            raise ValueError(
+                f"corners_yz_m must be the 4 corners of an axis-aligned rectangle, got {c.tolist()}"
+            )
+        object.__setattr__(self, "corners_yz_m", tuple((float(y), float(z)) for y, z in c))
+
+
+def loadcell_forces(f_normal_N: float, contact_yz_m, layout: LoadCellLayout) -> np.ndarray:
+    """(4,) corner forces, N, of a normal point load f_normal_N at contact_yz_m on the panel.
+
+    A rigid plate on 4 supports is statically indeterminate (3 equilibrium equations, 4
+    unknowns). The bilinear split used here is statically consistent: the forces sum to f and
+    their moments about the panel centre equal the load's, and a load on a corner goes entirely
+    to that cell. (A rigid plate on 4 equal springs differs from it by a self-equilibrated
+    +-+- pattern that sums to zero: the total, which is what the controller uses, is the same.)
+    A contact point outside the panel is clamped to its edge (the plant's contact model decides
+    whether there is contact at all; this only distributes the load).
+    """
+    corners = np.asarray(layout.corners_yz_m)
+    y0, y1 = float(corners[:, 0].min()), float(corners[:, 0].max())
+    z0, z1 = float(corners[:, 1].min()), float(corners[:, 1].max())
+    y = min(max(float(contact_yz_m[0]), y0), y1)
+    z = min(max(float(contact_yz_m[1]), z0), z1)
+    s = (y - y0) / (y1 - y0)
+    t = (z - z0) / (z1 - z0)
+    out = np.empty(4)
+    for i in range(4):
+        wy = s if corners[i, 0] == y1 else 1.0 - s
+        wz = t if corners[i, 1] == z1 else 1.0 - t
+        out[i] = f_normal_N * wy * wz
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class TrueSignals:
+    """The plant's true signals at one instant (equality is identity: it holds arrays).
+
+    Attributes:
+        t_s: time, s.
+        p_world_vehicle_m: (3,) vehicle CO position in {I}, m.
+        q_world_vehicle: (4,) unit quaternion [w, x, y, z], body to world.
+        nu_body: (6,) vehicle twist [u, v, w, p, q, r] in {B}, m/s and rad/s.
+        q_joints_rad: (n,) joint angles, rad.
+        qd_joints_radps: (n,) joint rates, rad/s.
+        f_contact_N: normal contact force on the panel, N (>= 0; positive pushing into it).
+        contact_yz_m: (2,) where the tool touches the panel, world (y, z), m.
+        f_tool_N: (3,) contact force acting on the tool (from the panel), world axes, N. Pushing
+            into the panel gives f_tool_N[0] = -f_contact_N (plus friction along y, z).
+    """
+
+    t_s: float
+    p_world_vehicle_m: np.ndarray
+    q_world_vehicle: np.ndarray
+    nu_body: np.ndarray
+    q_joints_rad: np.ndarray
+    qd_joints_radps: np.ndarray
+    f_contact_N: float
+    contact_yz_m: np.ndarray
+    f_tool_N: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Measurement:
+    """What the sensors report (same frames and units as TrueSignals).
+
+    Attributes:
+        f_meas_N: measured normal force on the panel, N (wrist: the tool's force on the panel
+            along +x; loadcells: the sum of the 4 cells).
+        f_cells_N: (4,) the individual load-cell readings, N, or None for the wrist sensor.
+    """
+
+    t_s: float
+    p_world_vehicle_m: np.ndarray
+    q_world_vehicle: np.ndarray
+    nu_body: np.ndarray
+    q_joints_rad: np.ndarray
+    qd_joints_radps: np.ndarray
+    f_meas_N: float
+    f_cells_N: np.ndarray | None
+
+
+@dataclass(frozen=True, eq=False)
+class SensorState:
+    """Force low-pass filter states (unsaturated filter outputs), N.
+
+    Attributes:
+        wrist_filter_N: (3,) wrist channels: the tool's force on the panel, world axes.
+        cells_filter_N: (4,) load cells.
+    """
+
+    wrist_filter_N: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cells_filter_N: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+
+def truncated_normal_std(c: float) -> float:
+    """Std of the standard normal truncated at +-c: sqrt(1 - 2 c phi(c) / (2 Phi(c) - 1))."""
+    pdf = math.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)
+    mass = math.erf(c / math.sqrt(2.0))  # 2 Phi(c) - 1
+    return math.sqrt(1.0 - 2.0 * c * pdf / mass)
+
+
+def _truncated_normal(rng: np.random.Generator, size: int, c: float) -> np.ndarray:
+    """Standard normal draws truncated at +-c by rejection (exact truncated distribution)."""
+    n = rng.standard_normal(size)
+    bad = np.abs(n) > c
+    while bad.any():
+        n[bad] = rng.standard_normal(int(bad.sum()))
+        bad = np.abs(n) > c
+    return n
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a b, scalar first."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def _rotvec_quat(v: np.ndarray) -> np.ndarray:
+    angle = math.sqrt(float(v @ v))
+    if angle == 0.0:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return np.concatenate(([math.cos(0.5 * angle)], (math.sin(0.5 * angle) / angle) * v))
+
+
+def _wrist_true_N(true: TrueSignals, params: NoiseParams) -> np.ndarray:
+    """The tool's force on the panel (Newton 3: minus the force on the tool), bias on +x."""
+    g = -np.asarray(true.f_tool_N, dtype=float)
+    g[0] += params.force_bias_N
+    return g
+
+
+def _cells_true_N(true: TrueSignals, params: NoiseParams, layout: LoadCellLayout) -> np.ndarray:
+    cells = loadcell_forces(float(true.f_contact_N), true.contact_yz_m, layout)
+    return cells + 0.25 * params.force_bias_N
+
+
+def initial_sensor_state(
+    true: TrueSignals, params: NoiseParams, layout: LoadCellLayout = LoadCellLayout()
+) -> SensorState:
+    """Filters start at the noise-free reading of ``true`` (bias included): no start-up
+    transient."""
+    return SensorState(
+        wrist_filter_N=_wrist_true_N(true, params),
+        cells_filter_N=_cells_true_N(true, params, layout),
+    )
+
+
+def _lowpass(y_prev: np.ndarray, x: np.ndarray, fc_hz: float, dt_s: float) -> np.ndarray:
+    """Exact discretisation of a first-order low-pass held over dt: alpha = 1 - exp(-2 pi fc dt).
+
+    fc = 0 is a pass-through (returns x itself, bit for bit).
+    """
+    if fc_hz == 0.0:
+        return x
+    alpha = -math.expm1(-2.0 * math.pi * fc_hz * dt_s)
+    return y_prev + alpha * (x - y_prev)
+
+
+def measure(
+    true: TrueSignals,
+    kind: str,
+    params: NoiseParams,
+    layout: LoadCellLayout,
+    state: SensorState,
+    dt_s: float,
+    rng: np.random.Generator,
+) -> tuple[Measurement, SensorState]:
+    """One sample of the sensors, and the next sensor state.
+
+    kind "wrist": the tool's force on the panel (minus f_tool_N), each world axis with
+    relative noise, the bias on the normal (+x), the low-pass, saturation at +-force_range_N per
+    axis; f_meas_N is the +x component. kind "loadcells": each cell with its own relative noise
+    and bias/4, low-pass, saturation at +-force_range_N/4; f_meas_N is their sum (the paper's
+    tank). Velocities get relative noise, pose and joints absolute noise (a body-axes rotation
+    vector for the attitude, then renormalised; with attitude_std_rad = 0 the quaternion passes
+    through untouched). dt_s is the time since the previous sample (the filter's step).
+    """
+    if kind not in SENSOR_KINDS:
+        raise ValueError(f"kind must be one of {SENSOR_KINDS}, got {kind!r}")
+    dt_s = float(dt_s)
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+    s = params.relative_std
+    p = np.asarray(true.p_world_vehicle_m, dtype=float)
+    q = np.asarray(true.q_world_vehicle, dtype=float)
+    nu = np.asarray(true.nu_body, dtype=float)
+    qj = np.asarray(true.q_joints_rad, dtype=float)
+    qdj = np.asarray(true.qd_joints_radps, dtype=float)
+    n_j = qj.shape[0]
+    n_f = 3 if kind == "wrist" else 4
+    # One block of draws per sample, in a fixed order: the stream depends only on the seed,
+    # the joint count and the sensor kind, never on which noise levels are zero.
+    d = _truncated_normal(rng, 12 + 2 * n_j + n_f, params.truncate_sigma)
+    d_p, d_att, d_nu = d[0:3], d[3:6], d[6:12]
+    d_qj, d_qdj, d_f = d[12 : 12 + n_j], d[12 + n_j : 12 + 2 * n_j], d[12 + 2 * n_j :]
+
+    p_meas = p + params.position_std_m * d_p
+    if params.attitude_std_rad > 0.0:
+        q_meas = _quat_mul(q, _rotvec_quat(params.attitude_std_rad * d_att))
+        norm = math.sqrt(float(q_meas @ q_meas))
+        q_meas = q_meas / norm if norm > 0.0 else q.copy()
+    else:
+        q_meas = q.copy()
+    nu_meas = nu * (1.0 + s * d_nu)
+    qj_meas = qj + params.joint_std_rad * d_qj
+    qdj_meas = qdj * (1.0 + s * d_qdj)
+
+    fc = params.force_lowpass_hz
+    if kind == "wrist":
+        g = -np.asarray(true.f_tool_N, dtype=float) * (1.0 + s * d_f)
+        g[0] += params.force_bias_N
+        filt = _lowpass(state.wrist_filter_N, g, fc, dt_s)
+        r = params.force_range_N
+        f_meas = float(min(max(filt[0], -r), r))
+        cells_meas = None
+        new_state = SensorState(wrist_filter_N=filt, cells_filter_N=state.cells_filter_N)
+    else:
+        cells = loadcell_forces(float(true.f_contact_N), true.contact_yz_m, layout)
+        cells = cells * (1.0 + s * d_f) + 0.25 * params.force_bias_N
+        filt = _lowpass(state.cells_filter_N, cells, fc, dt_s)
+        r = 0.25 * params.force_range_N
+        cells_meas = np.clip(filt, -r, r)
+        f_meas = float(cells_meas.sum())
+        new_state = SensorState(wrist_filter_N=state.wrist_filter_N, cells_filter_N=filt)
+
+    meas = Measurement(
+        t_s=true.t_s,
+        p_world_vehicle_m=p_meas,
+        q_world_vehicle=q_meas,
+        nu_body=nu_meas,
+        q_joints_rad=qj_meas,
+        qd_joints_radps=qdj_meas,
+        f_meas_N=f_meas,
+        f_cells_N=cells_meas,
+    )
+    return meas, new_state
