@@ -1,0 +1,171 @@
+"""Desired force, surface path and orientation (the paper's f^d(t), [y_e^d, z_e^d](t), R^d(t)).
+
+The law of section 3 needs *smooth* bounded references with bounded derivatives (the proof bounds
+fdot_d, ydot_d, zdot_d, omega_d in B_x, eq. 32). So every reference here is at least C^1, and the
+ones with corners in their natural form are smoothed:
+
+* force ``constant``: f_d = value_N.
+* force ``sine``: f_d = value_N + amplitude_N sin(frequency_radps t).
+* force ``step``: value_N, then value_N + step_N from at_s on, *smoothed* by the quintic
+  s(u) = 10u^3 - 15u^4 + 6u^5 over STEP_RISE_S = 0.5 s starting at at_s (C^2: value, rate and
+  acceleration continuous; a true step would make fdot_d a Dirac and void the proof's bound).
+* path ``sine``: y_d = a_y sin(w_y t), z_d = a_z sin(w_z t) (amplitude_m, frequency_radps: (2,)).
+* path ``line``: p_d = start + (end - start) s(t), s(t) = (1 - cos(2 pi t / period_s)) / 2: a smooth
+  back-and-forth starting at start_m, at end_m at half a period (the paper's tank experiment).
+* path ``waypoints``: minimum-jerk quintic segments between consecutive points_m (k, 2), each
+  lasting |p_{j+1} - p_j| / speed_mps (average speed speed_mps, zero velocity and acceleration at
+  every point), holding the last point afterwards.
+* orientation: fixed R_world_desired = Rz(psi) Ry(theta) Rx(phi) of rpy_rad, omega_d = 0.
+
+Positions are world coordinates of the tool on the panel (y east, z down), in metres.
+The config objects are read by attribute name (duck typing), so the pydantic models of
+``controller.config`` or any namespace with the same attributes will do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .kinematics import rpy_to_rot
+
+__all__ = ["Reference", "reference_at", "compile_reference", "STEP_RISE_S", "min_jerk"]
+
+#: Rise time of the smoothed force step (s).
+STEP_RISE_S = 0.5
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The references at one instant.
+
+    t_s : s, the time they are evaluated at.
+    f_d_N : N, desired normal force; fdot_d_Nps : N/s its rate.
+    p_d_m : (2,) m, desired tool position on the panel [y_d, z_d] (world axes);
+    pdot_d_mps : (2,) m/s its rate.
+    R_world_desired : (3, 3), desired tool orientation R^d (columns n^d, o^d, a^d in world axes).
+    omega_d_radps : (3,) rad/s, angular velocity of R^d in world axes (S(w) = Rdot R^T).
+    """
+
+    t_s: float
+    f_d_N: float
+    fdot_d_Nps: float
+    p_d_m: np.ndarray
+    pdot_d_mps: np.ndarray
+    R_world_desired: np.ndarray
+    omega_d_radps: np.ndarray
+
+
+def min_jerk(u: float) -> tuple[float, float, float]:
+    """(s, ds/du, d2s/du2) of s(u) = 10u^3 - 15u^4 + 6u^5, clamped to u in [0, 1]."""
+    if u <= 0.0:
+        return 0.0, 0.0, 0.0
+    if u >= 1.0:
+        return 1.0, 0.0, 0.0
+    u2 = u * u
+    return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (1.0 - 2.0 * u + u2), 60.0 * u * (1.0 - 3.0 * u + 2.0 * u2)
+
+
+def _vec2(x, name: str) -> np.ndarray:
+    """A (2,) float array; a scalar means [x, 0] (a line or amplitude along y only)."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.array([float(a), 0.0])
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"reference.path.{name}: expected two finite numbers [y, z], got {x!r}")
+    return a
+
+
+def _force_fn(cfg) -> Callable[[float], tuple[float, float]]:
+    kind = str(getattr(cfg, "type", "constant"))
+    value = float(cfg.value_N)
+    if kind == "constant":
+        return lambda t: (value, 0.0)
+    if kind == "sine":
+        A, w = float(cfg.amplitude_N), float(cfg.frequency_radps)
+        return lambda t: (value + A * math.sin(w * t), A * w * math.cos(w * t))
+    if kind == "step":
+        step, at = float(cfg.step_N), float(cfg.at_s)
+
+        def f(t: float) -> tuple[float, float]:
+            s, ds, _ = min_jerk((t - at) / STEP_RISE_S)
+            return value + step * s, step * ds / STEP_RISE_S
+
+        return f
+    raise ValueError(f"reference.force.type: unknown {kind!r} (constant | sine | step)")
+
+
+def _path_fn(cfg) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
+    kind = str(getattr(cfg, "type", "sine"))
+    if kind == "sine":
+        a = _vec2(cfg.amplitude_m, "amplitude_m")
+        w = _vec2(cfg.frequency_radps, "frequency_radps")
+
+        def f(t: float):
+            return a * np.sin(w * t), a * w * np.cos(w * t)
+
+        return f
+    if kind == "line":
+        p0, p1 = _vec2(cfg.start_m, "start_m"), _vec2(cfg.end_m, "end_m")
+        period = float(cfg.period_s)
+        if not period > 0:
+            raise ValueError("reference.path.period_s: must be > 0")
+        d, om = p1 - p0, 2.0 * math.pi / period
+
+        def f(t: float):
+            return p0 + d * (0.5 * (1.0 - math.cos(om * t))), d * (0.5 * om * math.sin(om * t))
+
+        return f
+    if kind == "waypoints":
+        pts = np.asarray(cfg.points_m, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 1 or not np.all(np.isfinite(pts)):
+            raise ValueError("reference.path.points_m: expected a list of [y, z] points")
+        speed = float(cfg.speed_mps)
+        if not speed > 0:
+            raise ValueError("reference.path.speed_mps: must be > 0")
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        keep = seg > 0.0  # repeated points add no segment
+        starts, ends, durations = pts[:-1][keep], pts[1:][keep], seg[keep] / speed
+        t_knots = np.concatenate([[0.0], np.cumsum(durations)])
+        last = pts[-1].copy()
+
+        def f(t: float):
+            if len(durations) == 0 or t >= t_knots[-1]:
+                return last.copy(), np.zeros(2)
+            if t <= 0.0:
+                return pts[0].copy(), np.zeros(2)
+            j = int(np.searchsorted(t_knots, t, side="right")) - 1
+            T = durations[j]
+            s, ds, _ = min_jerk((t - t_knots[j]) / T)
+            d = ends[j] - starts[j]
+            return starts[j] + d * s, d * (ds / T)
+
+        return f
+    raise ValueError(f"reference.path.type: unknown {kind!r} (sine | line | waypoints)")
+
+
+def compile_reference(ref_cfg) -> Callable[[float], Reference]:
+    """Parse ``ref_cfg`` (attributes ``force``, ``path``, ``orientation``) once; return t -> Reference."""
+    force = _force_fn(ref_cfg.force)
+    path = _path_fn(ref_cfg.path)
+    rpy = np.asarray(getattr(ref_cfg.orientation, "rpy_rad", (0.0, 0.0, 0.0)), dtype=np.float64)
+    R_d = rpy_to_rot(rpy)
+    R_d.setflags(write=False)
+    zero3 = np.zeros(3)
+    zero3.setflags(write=False)
+
+    def at(t_s: float) -> Reference:
+        t = float(t_s)
+        f, fdot = force(t)
+        p, pdot = path(t)
+        return Reference(t, f, fdot, p, pdot, R_d, zero3)
+
+    return at
+
+
+def reference_at(t_s: float, ref_cfg) -> Reference:
+    """The references at time ``t_s`` (s, scenario time) for the ``[reference.*]`` config."""
+    return compile_reference(ref_cfg)(t_s)
