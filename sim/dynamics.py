@@ -1,0 +1,678 @@
+"""Coupled floating-base dynamics of the vehicle and its arm: one multibody model.
+
+The UVMS is a tree of ``nb = 1 + n_joints`` bodies: the vehicle (a free-floating base) and a
+serial chain of revolute links. Each body carries a general 6x6 inertia ``M_RB + M_A`` (added
+mass *inside* the mass matrix, Fossen 2011 eq. 6.3/7.190), so the added mass of the hull and of
+every link couples through the tree exactly as the rigid-body inertia does.
+
+- mass matrix: composite rigid body algorithm (Featherstone 2008, sec. 6.2);
+- bias forces: recursive Newton-Euler (sec. 5.3) with Kirchhoff's velocity-product terms
+  ``v x* (M_RB v) + v_r x* (M_A v_r)`` (= Fossen's C_RB(nu) nu + C_A(nu_r) nu_r) on the velocity
+  relative to the water ``v_r``;
+- external forces per body: weight at the CG, buoyancy at the CB, Froude-Krylov and added-mass
+  reaction to the fluid's acceleration, linear + quadratic damping (hull) or strip-theory drag
+  (links), and the panel contact on the tool.
+
+The state ``x`` is ``[p_world_vehicle (3), q_world_vehicle (4, wxyz), q_joints (n),
+nu_body (6), qd_joints (n), u_thrust_N (n_thr)]`` and :func:`derivative` is a pure function
+``xdot = f(t, x, input, model)``; integration lives in ``sim.integrator``.
+Everything here is compiled with numba: plain numpy was measured at ~265 us per derivative
+(DESIGN section 2, finding 7), ~0.8x real time under RK4 at 1 kHz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from uvms.sim.params import PlantParams
+from uvms.sim.spatial import (
+    apply_force_transpose,
+    apply_motion,
+    congruence_add,
+    cross_force_add,
+    cross_motion,
+    motion_transform,
+    spatial_inertia,
+    transform_inertia,
+)
+from uvms.sim.thrusters import allocation_matrix
+
+# Indices into the packed scalar parameter vector ``model.scalars``.
+S_RHO, S_G, S_K, S_EXP, S_HC, S_MU, S_PANEL_X, S_FRIC_EPS = range(8)
+N_SCALARS = 8
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """Compiled-ready arrays of a plant (pinocchio's ``Model``: constant, built once)."""
+
+    params: PlantParams
+    n_joints: int
+    n_thrusters: int
+    I_total: np.ndarray  #: (nb,6,6) M_RB + M_A per body, in its own frame about its origin
+    I_added: np.ndarray  #: (nb,6,6) M_A per body
+    mass_kg: np.ndarray  #: (nb,)
+    volume_m3: np.ndarray  #: (nb,)
+    r_cg_m: np.ndarray  #: (nb,3) in the body's frame
+    r_cb_m: np.ndarray  #: (nb,3)
+    hull_damping: np.ndarray  #: (2,6) linear, quadratic
+    dh: np.ndarray  #: (n,4) d, theta_offset, a, alpha
+    r_body_arm0_m: np.ndarray
+    R_body_arm0: np.ndarray
+    R_link_tool: np.ndarray
+    joint_S: np.ndarray  #: (n,6) joint motion subspace in the child link frame
+    link_geom: np.ndarray  #: (n,8) centre (3), unit axis (3), length, diameter
+    link_drag: np.ndarray  #: (n,2) cross-flow C_D, axial C_f
+    joint_armature: np.ndarray
+    joint_viscous: np.ndarray
+    joint_tau_max: np.ndarray
+    B_thr: np.ndarray  #: (6, n_thr) thruster allocation matrix
+    thr_time_constant_s: np.ndarray  #: (n_thr,)
+    thr_min_N: np.ndarray
+    thr_max_N: np.ndarray
+    scalars: np.ndarray  #: packed scalars (S_* indices)
+
+    @property
+    def n_dof(self) -> int:
+        return 6 + self.n_joints
+
+    @property
+    def n_state(self) -> int:
+        return 7 + 2 * self.n_joints + 6 + self.n_thrusters
+
+    def arrays(self):
+        """The argument tuple the kernels take after (t, x, inputs)."""
+        return (self.I_total, self.I_added, self.mass_kg, self.volume_m3, self.r_cg_m,
+                self.r_cb_m, self.hull_damping, self.dh, self.r_body_arm0_m, self.R_body_arm0,
+                self.joint_S, self.link_geom, self.link_drag, self.joint_armature,
+                self.joint_viscous, self.joint_tau_max, self.B_thr, self.thr_time_constant_s,
+                self.scalars)
+
+
+def link_geometry(d, a, alpha):
+    """Centre, axis and length of a link in its own DH frame.
+
+    The link runs from the origin of frame i-1 to the origin of frame i; in frame i coordinates
+    the former sits at ``-[a, d sin(alpha), d cos(alpha)]``, independent of the joint angle.
+    """
+    r_prev = -np.array([a, d * np.sin(alpha), d * np.cos(alpha)])
+    length = float(np.linalg.norm(r_prev))
+    axis = -r_prev / length if length > 0 else np.array([0.0, 0.0, 1.0])
+    return 0.5 * r_prev, axis, length, r_prev
+
+
+def _frame_with_x_axis(axis):
+    """A rotation whose x column is ``axis`` (for a cylinder's own frame)."""
+    x = axis / np.linalg.norm(axis)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(helper, x)
+    y /= np.linalg.norm(y)
+    z = np.cross(x, y)
+    return np.column_stack([x, y, z])
+
+
+def cylinder_inertias(mass_kg, diameter_m, length_m, rho, Ca, centre, axis):
+    """Rigid-body and added-mass 6x6 inertias of a uniform solid cylinder, in the link frame.
+
+    Rigid body: I_axial = m r^2/2, I_transverse = m (3 r^2 + L^2)/12 about the centre.
+    Added mass (strip theory, a transverse circular cylinder, Ca = 1 from potential flow):
+    m_a = Ca rho pi r^2 L in both transverse directions, rotational m_a L^2/12 about the
+    transverse axes through the centre; nothing along the axis (slender body, ends neglected).
+    """
+    r = 0.5 * diameter_m
+    R_link_cyl = _frame_with_x_axis(axis)
+    I_c = np.diag([0.5 * mass_kg * r**2, mass_kg * (3 * r**2 + length_m**2) / 12.0,
+                   mass_kg * (3 * r**2 + length_m**2) / 12.0])
+    # rigid body about the link origin: inertia about the CG rotated into link axes
+    I_rb = spatial_inertia(mass_kg, centre, R_link_cyl @ I_c @ R_link_cyl.T)
+    m_a = Ca * rho * np.pi * r**2 * length_m
+    A_cyl = np.diag([0.0, m_a, m_a, 0.0, m_a * length_m**2 / 12.0, m_a * length_m**2 / 12.0])
+    I_a = transform_inertia(A_cyl, R_link_cyl, centre)
+    return I_rb, I_a
+
+
+def build_model(params: PlantParams) -> PlantModel:
+    """Turn typed parameters into the arrays the compiled kernels use."""
+    veh = params.vehicle
+    arm = params.arm
+    env = params.env
+    n = arm.n_joints
+    nb = 1 + n
+    I_total = np.zeros((nb, 6, 6))
+    I_added = np.zeros((nb, 6, 6))
+    mass = np.zeros(nb)
+    vol = np.zeros(nb)
+    r_cg = np.zeros((nb, 3))
+    r_cb = np.zeros((nb, 3))
+    I_rb0 = spatial_inertia(veh.mass_kg, veh.r_cg_m, veh.inertia_cg_kgm2)
+    I_total[0] = I_rb0 + veh.added_mass
+    I_added[0] = veh.added_mass
+    mass[0] = veh.mass_kg
+    vol[0] = veh.volume_m3
+    r_cg[0] = veh.r_cg_m
+    r_cb[0] = veh.r_cb_m
+    dh = np.zeros((n, 4))
+    joint_S = np.zeros((n, 6))
+    link_geom = np.zeros((n, 8))
+    link_drag = np.zeros((n, 2))
+    for i, lk in enumerate(arm.links):
+        dh[i] = (lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad)
+        centre, axis, length, r_prev = link_geometry(lk.d_m, lk.a_m, lk.alpha_rad)
+        V = lk.volume_m3 if lk.volume_m3 is not None else np.pi * (0.5 * lk.diameter_m) ** 2 * length
+        I_rb, I_a = cylinder_inertias(lk.mass_kg, lk.diameter_m, length, env.rho_water_kgpm3,
+                                      lk.added_mass_coefficient, centre, axis)
+        I_total[i + 1] = I_rb + I_a
+        I_added[i + 1] = I_a
+        mass[i + 1] = lk.mass_kg
+        vol[i + 1] = V
+        r_cg[i + 1] = centre
+        r_cb[i + 1] = centre
+        # joint i turns about z_{i-1}, which in frame i is Rx(alpha)^T e_z, through r_prev
+        u = np.array([0.0, np.sin(lk.alpha_rad), np.cos(lk.alpha_rad)])
+        joint_S[i, :3] = np.cross(r_prev, u)
+        joint_S[i, 3:] = u
+        link_geom[i, :3] = centre
+        link_geom[i, 3:6] = axis
+        link_geom[i, 6] = length
+        link_geom[i, 7] = lk.diameter_m
+        link_drag[i] = (lk.drag_coefficient, lk.axial_drag_coefficient)
+    thr = params.thrusters
+    c = params.contact
+    scalars = np.zeros(N_SCALARS)
+    scalars[S_RHO] = env.rho_water_kgpm3
+    scalars[S_G] = env.g_mps2
+    scalars[S_K] = c.stiffness
+    scalars[S_EXP] = c.exponent
+    scalars[S_HC] = c.damping
+    scalars[S_MU] = c.friction
+    scalars[S_PANEL_X] = c.panel_x_m
+    scalars[S_FRIC_EPS] = c.friction_smoothing_mps
+    n_thr = len(thr.names)
+    tc = np.broadcast_to(np.asarray(thr.time_constant_s, dtype=float), (n_thr,)).copy()
+    return PlantModel(
+        params=params, n_joints=n, n_thrusters=n_thr, I_total=I_total, I_added=I_added,
+        mass_kg=mass, volume_m3=vol, r_cg_m=r_cg, r_cb_m=r_cb,
+        hull_damping=np.vstack([veh.damping_linear, veh.damping_quadratic]),
+        dh=dh, r_body_arm0_m=np.array(arm.r_body_arm0_m), R_body_arm0=np.array(arm.R_body_arm0),
+        R_link_tool=np.array(arm.R_link_tool), joint_S=joint_S, link_geom=link_geom,
+        link_drag=link_drag,
+        joint_armature=np.array([lk.armature_kgm2 for lk in arm.links], dtype=float),
+        joint_viscous=np.array([lk.viscous_Nms for lk in arm.links], dtype=float),
+        joint_tau_max=np.array([lk.tau_max_Nm for lk in arm.links], dtype=float),
+        B_thr=np.ascontiguousarray(allocation_matrix(thr)), thr_time_constant_s=tc,
+        thr_min_N=np.array(thr.thrust_min_N, dtype=float),
+        thr_max_N=np.array(thr.thrust_max_N, dtype=float), scalars=scalars)
+
+
+# ---------------------------------------------------------------------------------------------
+# kernels
+
+
+@njit(cache=True)
+def quat_to_rot(q, R):
+    """R_world_body of a unit quaternion [w, x, y, z] (Fossen eq. 2.72)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - z * w)
+    R[0, 2] = 2 * (x * z + y * w)
+    R[1, 0] = 2 * (x * y + z * w)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - x * w)
+    R[2, 0] = 2 * (x * z - y * w)
+    R[2, 1] = 2 * (y * z + x * w)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p):
+    """Parent-to-child transforms (E_i, p_i) of every link, i = 1..n (index i in arrays).
+
+    E[i] rotates parent coordinates into link i's; p[i] is link i's origin in its parent. The
+    parent of link 1 is the vehicle, through the fixed mount {0}.
+    """
+    n = dh.shape[0]
+    for i in range(n):
+        d, off, a, al = dh[i, 0], dh[i, 1], dh[i, 2], dh[i, 3]
+        th = qj[i] + off
+        ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
+        # R_{i-1,i} = Rz(th) Rx(al)
+        R = np.empty((3, 3))
+        R[0, 0] = ct
+        R[0, 1] = -st * ca
+        R[0, 2] = st * sa
+        R[1, 0] = st
+        R[1, 1] = ct * ca
+        R[1, 2] = -ct * sa
+        R[2, 0] = 0.0
+        R[2, 1] = sa
+        R[2, 2] = ca
+        t = np.empty(3)
+        t[0] = a * ct
+        t[1] = a * st
+        t[2] = d
+        if i == 0:
+            # through the fixed mount: R_B1 = R_B0 R_01, p_B1 = r_B0 + R_B0 p_01
+            R2 = np.empty((3, 3))
+            t2 = np.empty(3)
+            for r in range(3):
+                t2[r] = r_body_arm0[r]
+                for c in range(3):
+                    t2[r] += R_body_arm0[r, c] * t[c]
+                    s = 0.0
+                    for k in range(3):
+                        s += R_body_arm0[r, k] * R[k, c]
+                    R2[r, c] = s
+            R = R2
+            t = t2
+        for r in range(3):
+            p[i + 1, r] = t[r]
+            for c in range(3):
+                E[i + 1, r, c] = R[c, r]
+
+
+@njit(cache=True)
+def forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc):
+    """Kinematics of every body: world rotation/position, twist in its frame, and the
+    velocity-product acceleration (Featherstone's c_i = v_i x S_i qd_i) propagated down the tree
+    (the bias acceleration with zero joint/base acceleration)."""
+    quat_to_rot(x[3:7], Rw[0])
+    for r in range(3):
+        pw[0, r] = x[r]
+    qj = x[7:7 + n]
+    nu = x[7 + n:13 + n]
+    qd = x[13 + n:13 + 2 * n]
+    joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p)
+    for k in range(6):
+        v[0, k] = nu[k]
+        cacc[0, k] = 0.0
+    sq = np.empty(6)
+    tmp = np.empty(6)
+    for i in range(1, n + 1):
+        apply_motion(E[i], p[i], v[i - 1], v[i])
+        for k in range(6):
+            sq[k] = joint_S[i - 1, k] * qd[i - 1]
+            v[i, k] += sq[k]
+        apply_motion(E[i], p[i], cacc[i - 1], cacc[i])
+        cross_motion(v[i], sq, tmp)
+        for k in range(6):
+            cacc[i, k] += tmp[k]
+        # world pose: R_w,i = R_w,i-1 E_i^T ; p_w,i = p_w,i-1 + R_w,i-1 p_i
+        for r in range(3):
+            acc = pw[i - 1, r]
+            for c in range(3):
+                acc += Rw[i - 1, r, c] * p[i, c]
+                s = 0.0
+                for k in range(3):
+                    s += Rw[i - 1, r, k] * E[i, c, k]
+                Rw[i, r, c] = s
+            pw[i, r] = acc
+
+
+@njit(cache=True)
+def contact_force(pw_tool, vw_tool, scalars, out_world):
+    """Panel contact (paper eq. 2-4) on the tool, world axes; returns the normal force f >= 0.
+
+    f = k chi^n (1 + c chi_dot) for chi > 0 (Hunt-Crossley), clamped at 0: the panel never pulls.
+    Friction along the panel is smoothed Coulomb, -mu f v_t / sqrt(|v_t|^2 + eps^2).
+    """
+    chi = pw_tool[0] - scalars[S_PANEL_X]
+    out_world[0] = 0.0
+    out_world[1] = 0.0
+    out_world[2] = 0.0
+    if chi <= 0.0:
+        return 0.0
+    f = scalars[S_K] * chi ** scalars[S_EXP] * (1.0 + scalars[S_HC] * vw_tool[0])
+    if f <= 0.0:
+        return 0.0
+    vt = np.sqrt(vw_tool[1] ** 2 + vw_tool[2] ** 2 + scalars[S_FRIC_EPS] ** 2)
+    out_world[0] = -f
+    out_world[1] = -scalars[S_MU] * f * vw_tool[1] / vt
+    out_world[2] = -scalars[S_MU] * f * vw_tool[2] / vt
+    return f
+
+
+@njit(cache=True)
+def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull_damping,
+                link_geom, link_drag, scalars, f_ext, h_fluid):
+    """External wrench on body i about its origin (in its frame) and the fluid's inertial term.
+
+    f_ext collects weight, buoyancy, Froude-Krylov, damping/drag. h_fluid returns the
+    added-mass momentum ``M_A v_r`` and v_r is written to its last 6 entries' twin (see caller):
+    we return v_r in ``h_fluid[6:12]`` to keep the kernel allocation-free.
+    """
+    rho = scalars[S_RHO]
+    g = scalars[S_G]
+    # gravity direction and fluid velocity/acceleration in body axes: R^T e_z, R^T v_c, R^T a_c
+    gb = np.empty(3)
+    vcb = np.empty(3)
+    acb = np.empty(3)
+    for r in range(3):
+        gb[r] = Rwi[2, r]
+        vcb[r] = Rwi[0, r] * vc_w[0] + Rwi[1, r] * vc_w[1] + Rwi[2, r] * vc_w[2]
+        acb[r] = Rwi[0, r] * ac_w[0] + Rwi[1, r] * ac_w[1] + Rwi[2, r] * ac_w[2]
+    W = mass[i] * g
+    Bf = rho * vol[i] * g
+    # weight at CG (down), buoyancy at CB (up)
+    for r in range(3):
+        f_ext[r] = (W - Bf) * gb[r]
+    cg = r_cg[i]
+    cb = r_cb[i]
+    f_ext[3] = W * (cg[1] * gb[2] - cg[2] * gb[1]) - Bf * (cb[1] * gb[2] - cb[2] * gb[1])
+    f_ext[4] = W * (cg[2] * gb[0] - cg[0] * gb[2]) - Bf * (cb[2] * gb[0] - cb[0] * gb[2])
+    f_ext[5] = W * (cg[0] * gb[1] - cg[1] * gb[0]) - Bf * (cb[0] * gb[1] - cb[1] * gb[0])
+    # Froude-Krylov: the pressure gradient that accelerates the water acts on the displaced
+    # volume as rho V a_c at the CB
+    mfk = rho * vol[i]
+    for r in range(3):
+        f_ext[r] += mfk * acb[r]
+    f_ext[3] += mfk * (cb[1] * acb[2] - cb[2] * acb[1])
+    f_ext[4] += mfk * (cb[2] * acb[0] - cb[0] * acb[2])
+    f_ext[5] += mfk * (cb[0] * acb[1] - cb[1] * acb[0])
+    # relative twist v_r = v - [v_c; 0] (irrotational current) and the body-frame derivative of
+    # the fluid twist [R^T a_c - w x R^T v_c; 0], which the added mass resists
+    vr = h_fluid[6:12]
+    for k in range(3):
+        vr[k] = v_i[k] - vcb[k]
+        vr[3 + k] = v_i[3 + k]
+    w = v_i[3:6]
+    dfl = np.empty(6)
+    dfl[0] = acb[0] - (w[1] * vcb[2] - w[2] * vcb[1])
+    dfl[1] = acb[1] - (w[2] * vcb[0] - w[0] * vcb[2])
+    dfl[2] = acb[2] - (w[0] * vcb[1] - w[1] * vcb[0])
+    dfl[3] = 0.0
+    dfl[4] = 0.0
+    dfl[5] = 0.0
+    IA = I_added[i]
+    for r in range(6):
+        hm = 0.0
+        ha = 0.0
+        for c in range(6):
+            hm += IA[r, c] * vr[c]
+            ha += IA[r, c] * dfl[c]
+        h_fluid[r] = hm
+        f_ext[r] += ha  # -(-M_A a_fluid): moved to the right-hand side
+    if i == 0:
+        for k in range(6):
+            f_ext[k] -= (hull_damping[0, k] + hull_damping[1, k] * abs(vr[k])) * vr[k]
+    else:
+        lg = link_geom[i - 1]
+        c0, c1, c2 = lg[0], lg[1], lg[2]
+        e0, e1, e2 = lg[3], lg[4], lg[5]
+        L = lg[6]
+        D = lg[7]
+        cd = link_drag[i - 1, 0]
+        cf = link_drag[i - 1, 1]
+        # relative velocity of the centre: v_r + w x c
+        u0 = vr[0] + w[1] * c2 - w[2] * c1
+        u1 = vr[1] + w[2] * c0 - w[0] * c2
+        u2 = vr[2] + w[0] * c1 - w[1] * c0
+        ua = u0 * e0 + u1 * e1 + u2 * e2
+        p0, p1, p2 = u0 - ua * e0, u1 - ua * e1, u2 - ua * e2
+        up = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        kp = 0.5 * rho * cd * D * L * up
+        ka = 0.5 * rho * cf * np.pi * D * L * abs(ua)
+        F0 = -kp * p0 - ka * ua * e0
+        F1 = -kp * p1 - ka * ua * e1
+        F2 = -kp * p2 - ka * ua * e2
+        # rotation about transverse axes: strip integral of |w s| w s s over the length
+        wa = w[0] * e0 + w[1] * e1 + w[2] * e2
+        q0, q1, q2 = w[0] - wa * e0, w[1] - wa * e1, w[2] - wa * e2
+        wp = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        km = rho * cd * D * L**4 / 64.0 * wp
+        f_ext[0] += F0
+        f_ext[1] += F1
+        f_ext[2] += F2
+        f_ext[3] += c1 * F2 - c2 * F1 - km * q0
+        f_ext[4] += c2 * F0 - c0 * F2 - km * q1
+        f_ext[5] += c0 * F1 - c1 * F0 - km * q2
+
+
+@njit(cache=True)
+def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hull_damping, dh,
+                  r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag, joint_armature,
+                  scalars, M, h, contact):
+    """M(q) by CRBA and the bias h(q, zeta, t) by RNEA: M zeta_dot + h = tau.
+
+    ``contact`` receives [f_normal_N, tool force in world (3), tool position in world (3)].
+    """
+    n = dh.shape[0]
+    nb = n + 1
+    E = np.zeros((nb, 3, 3))
+    p = np.zeros((nb, 3))
+    Rw = np.zeros((nb, 3, 3))
+    pw = np.zeros((nb, 3))
+    v = np.zeros((nb, 6))
+    cacc = np.zeros((nb, 6))
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
+    f = np.zeros((nb, 6))
+    f_ext = np.zeros(6)
+    hfl = np.zeros(12)
+    hrb = np.zeros(6)
+    for i in range(nb):
+        body_forces(i, n, Rw[i], v[i], vc_w, ac_w, I_added, mass, vol, r_cg, r_cb,
+                    hull_damping, link_geom, link_drag, scalars, f_ext, hfl)
+        It = I_total[i]
+        IA = I_added[i]
+        for r in range(6):
+            acc_a = 0.0
+            acc_h = 0.0
+            for c in range(6):
+                acc_a += It[r, c] * cacc[i, c]
+                acc_h += (It[r, c] - IA[r, c]) * v[i, c]
+            f[i, r] = acc_a - f_ext[r]
+            hrb[r] = acc_h
+        cross_force_add(v[i], hrb, f[i])
+        cross_force_add(hfl[6:12], hfl[0:6], f[i])
+    # contact on the tool at the origin of the last link frame
+    for k in range(7):
+        contact[k] = 0.0
+    if n > 0:
+        vw = np.zeros(3)
+        Rl = Rw[n]
+        for r in range(3):
+            vw[r] = Rl[r, 0] * v[n, 0] + Rl[r, 1] * v[n, 1] + Rl[r, 2] * v[n, 2]
+        fw = np.zeros(3)
+        fn = contact_force(pw[n], vw, scalars, fw)
+        contact[0] = fn
+        for r in range(3):
+            contact[1 + r] = fw[r]
+            contact[4 + r] = pw[n, r]
+            # tool force in link axes, applied at the link origin: moves to the right-hand side
+            f[n, r] -= Rl[0, r] * fw[0] + Rl[1, r] * fw[1] + Rl[2, r] * fw[2]
+    # backward pass: joint forces and composite inertias
+    Ic = I_total.copy()
+    X = np.zeros((6, 6))
+    for i in range(n, 0, -1):
+        s = 0.0
+        for k in range(6):
+            s += joint_S[i - 1, k] * f[i, k]
+        h[5 + i] = s
+        apply_force_transpose(E[i], p[i], f[i], f[i - 1])
+        motion_transform(E[i], p[i], X)
+        congruence_add(X, Ic[i], Ic[i - 1])
+    for k in range(6):
+        h[k] = f[0, k]
+    # CRBA
+    ndof = 6 + n
+    for r in range(ndof):
+        for c in range(ndof):
+            M[r, c] = 0.0
+    for r in range(6):
+        for c in range(6):
+            M[r, c] = Ic[0, r, c]
+    F = np.zeros(6)
+    Fp = np.zeros(6)
+    for i in range(n, 0, -1):
+        S = joint_S[i - 1]
+        for r in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += Ic[i, r, c] * S[c]
+            F[r] = acc
+        s = 0.0
+        for k in range(6):
+            s += S[k] * F[k]
+        M[5 + i, 5 + i] = s + joint_armature[i - 1]
+        j = i
+        while j > 0:
+            for k in range(6):
+                Fp[k] = 0.0
+            apply_force_transpose(E[j], p[j], F, Fp)
+            for k in range(6):
+                F[k] = Fp[k]
+            j -= 1
+            if j > 0:
+                s = 0.0
+                for k in range(6):
+                    s += joint_S[j - 1, k] * F[k]
+                M[5 + i, 5 + j] = s
+                M[5 + j, 5 + i] = s
+            else:
+                for k in range(6):
+                    M[k, 5 + i] = F[k]
+                    M[5 + i, k] = F[k]
+
+
+@njit(cache=True)
+def cholesky_solve(M, b, out):
+    """Solve M out = b for a symmetric positive-definite M (in-place Cholesky on a copy)."""
+    n = M.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            # not positive definite: signal with NaN rather than a wrong answer
+            for k in range(n):
+                out[k] = np.nan
+            return
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def derivative(t, x, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass, vol, r_cg,
+               r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag,
+               joint_armature, joint_viscous, joint_tau_max, B_thr, thr_tc, scalars, xdot,
+               contact):
+    """xdot = f(t, x, u): the plant's pure derivative.
+
+    Inputs held over the step: thruster commands (N), joint torque commands (N m, saturated here
+    at the actuator limit), the current's world velocity and acceleration.
+    """
+    n = dh.shape[0]
+    nt = B_thr.shape[1]
+    ndof = 6 + n
+    M = np.empty((ndof, ndof))
+    h = np.empty(ndof)
+    bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hull_damping, dh,
+                  r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag, joint_armature,
+                  scalars, M, h, contact)
+    thr = x[13 + 2 * n:13 + 2 * n + nt]
+    rhs = np.empty(ndof)
+    for k in range(6):
+        s = 0.0
+        for j in range(nt):
+            s += B_thr[k, j] * thr[j]
+        rhs[k] = s - h[k]
+    qd = x[13 + n:13 + 2 * n]
+    for i in range(n):
+        tj = min(max(tau_joint_cmd[i], -joint_tau_max[i]), joint_tau_max[i])
+        rhs[6 + i] = tj - joint_viscous[i] * qd[i] - h[6 + i]
+    acc = np.empty(ndof)
+    cholesky_solve(M, rhs, acc)
+    # kinematics: p_dot = R v, q_dot = q (x) [0, w] / 2, joint angles
+    R = np.empty((3, 3))
+    quat_to_rot(x[3:7], R)
+    nu = x[7 + n:13 + n]
+    for r in range(3):
+        xdot[r] = R[r, 0] * nu[0] + R[r, 1] * nu[1] + R[r, 2] * nu[2]
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    wx, wy, wz = nu[3], nu[4], nu[5]
+    xdot[3] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    xdot[4] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    xdot[5] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    xdot[6] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    for i in range(n):
+        xdot[7 + i] = qd[i]
+    for k in range(ndof):
+        xdot[7 + n + k] = acc[k]
+    for j in range(nt):
+        xdot[13 + 2 * n + j] = (u_thr_cmd[j] - thr[j]) / thr_tc[j]
+
+
+@njit(cache=True)
+def contact_state(x, dh, r_body_arm0, R_body_arm0, joint_S, scalars, contact):
+    """Tool contact of a state without the dynamics: [f_N, tool force world (3), tool pos (3)]."""
+    n = dh.shape[0]
+    nb = n + 1
+    E = np.zeros((nb, 3, 3))
+    p = np.zeros((nb, 3))
+    Rw = np.zeros((nb, 3, 3))
+    pw = np.zeros((nb, 3))
+    v = np.zeros((nb, 6))
+    cacc = np.zeros((nb, 6))
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
+    for k in range(7):
+        contact[k] = 0.0
+    if n == 0:
+        return
+    vw = np.zeros(3)
+    for r in range(3):
+        vw[r] = Rw[n, r, 0] * v[n, 0] + Rw[n, r, 1] * v[n, 1] + Rw[n, r, 2] * v[n, 2]
+    fw = np.zeros(3)
+    contact[0] = contact_force(pw[n], vw, scalars, fw)
+    for r in range(3):
+        contact[1 + r] = fw[r]
+        contact[4 + r] = pw[n, r]
+
+
+@njit(cache=True)
+def body_poses(x, dh, r_body_arm0, R_body_arm0, joint_S, Rw, pw, v):
+    """World rotation, world position and own-frame twist of every body (for outputs)."""
+    n = dh.shape[0]
+    nb = n + 1
+    E = np.zeros((nb, 3, 3))
+    p = np.zeros((nb, 3))
+    cacc = np.zeros((nb, 6))
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
+
+
+def link_world_positions(arm, joints):
+    """Link centres in {B} (vehicle at the origin, level) and link lengths, for trimming."""
+    n = arm.n_joints
+    dh = np.array([(lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad) for lk in arm.links])
+    x = np.zeros(13 + 2 * n)
+    x[3] = 1.0
+    x[7:7 + n] = joints
+    S = np.zeros((n, 6))
+    Rw = np.zeros((n + 1, 3, 3))
+    pw = np.zeros((n + 1, 3))
+    v = np.zeros((n + 1, 6))
+    body_poses(x, dh, np.asarray(arm.r_body_arm0_m, float), np.asarray(arm.R_body_arm0, float),
+               S, Rw, pw, v)
+    centres, lengths = [], []
+    for i, lk in enumerate(arm.links):
+        c, _axis, L, _ = link_geometry(lk.d_m, lk.a_m, lk.alpha_rad)
+        centres.append(pw[i + 1] + Rw[i + 1] @ c)
+        lengths.append(L)
+    return centres, lengths

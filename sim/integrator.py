@@ -1,0 +1,65 @@
+"""Fixed-step integration of the plant derivative (kept apart from the model, as python-control
+and pinocchio do).
+
+Classical RK4 with the inputs held over the whole call (a zero-order hold between control
+samples), the quaternion renormalised after every step. One call advances ``n_steps`` physics
+steps so that a 1 kHz control loop pays one Python-to-compiled transition per sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from uvms.sim.dynamics import contact_state, derivative
+
+
+@njit(cache=True)
+def rk4_steps(t, x, dt, n_steps, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass,
+              vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S, link_geom,
+              link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr, thr_tc, scalars,
+              contact):
+    """Advance ``x`` by ``n_steps`` RK4 steps of ``dt``; returns the new state.
+
+    ``contact`` receives the contact at the returned state (normal force, tool force in world
+    axes, tool position).
+    """
+    ns = x.shape[0]
+    k1 = np.empty(ns)
+    k2 = np.empty(ns)
+    k3 = np.empty(ns)
+    k4 = np.empty(ns)
+    xt = np.empty(ns)
+    y = x.copy()
+    for s in range(n_steps):
+        ts = t + s * dt
+        derivative(ts, y, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass, vol,
+                   r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S, link_geom,
+                   link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr, thr_tc,
+                   scalars, k1, contact)
+        for i in range(ns):
+            xt[i] = y[i] + 0.5 * dt * k1[i]
+        derivative(ts + 0.5 * dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added,
+                   mass, vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
+                   link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
+                   thr_tc, scalars, k2, contact)
+        for i in range(ns):
+            xt[i] = y[i] + 0.5 * dt * k2[i]
+        derivative(ts + 0.5 * dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added,
+                   mass, vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
+                   link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
+                   thr_tc, scalars, k3, contact)
+        for i in range(ns):
+            xt[i] = y[i] + dt * k3[i]
+        derivative(ts + dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass,
+                   vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
+                   link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
+                   thr_tc, scalars, k4, contact)
+        for i in range(ns):
+            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        qn = np.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)
+        for i in range(3, 7):
+            y[i] /= qn
+    # contact output consistent with the returned state (kinematics only, no dynamics)
+    contact_state(y, dh, r_body_arm0, R_body_arm0, joint_S, scalars, contact)
+    return y
