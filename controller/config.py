@@ -1,0 +1,558 @@
+"""Controller-side scenario settings: the ``[reference.force]``, ``[reference.path]``,
+``[reference.orientation]``, ``[performance]`` and ``[controller]`` sections of a scenario file
+(DESIGN section 3, docs/scenario.md).
+
+Every model is frozen, rejects unknown keys and uses strict types (an integer is accepted where a
+float is expected, nothing else is coerced). Arrays are tuples. Every field's docstring states its
+unit, range and default; range violations raise a message that names the rule.
+
+Nothing here imports the plant package (DESIGN section 1): the few validation helpers below are a
+deliberate copy of those in ``sim/config.py`` (same error conventions, read by ``uvms/scenario.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+__all__ = [
+    "ForceReferenceConfig",
+    "SinePathConfig",
+    "LinePathConfig",
+    "WaypointsPathConfig",
+    "PathConfig",
+    "OrientationReferenceConfig",
+    "ReferenceConfig",
+    "EnvelopeConfig",
+    "VelocityEnvelopeConfig",
+    "PerformanceConfig",
+    "GainsConfig",
+    "ControllerConfig",
+    "ControllerSettings",
+    "DEFAULT_ENVELOPES",
+    "ControllerMode",
+    "BreachAction",
+]
+
+# --------------------------------------------------------------------------------------------
+# Shared validation helpers (a copy of sim/config.py's; see the module docstring).
+# --------------------------------------------------------------------------------------------
+
+
+def _num(x: float) -> str:
+    return format(float(x), "g")
+
+
+def _describe(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"boolean {str(v).lower()}"
+    if isinstance(v, int):
+        return f"integer {v}"
+    if isinstance(v, float):
+        return f"float {v!r}"
+    if isinstance(v, str):
+        return f'string "{v}"'
+    if isinstance(v, (list, tuple)):
+        text = repr(list(v))
+        return f"array {text if len(text) <= 60 else text[:57] + '...'}"
+    if isinstance(v, dict):
+        return "table {" + ", ".join(map(str, v)) + "}"
+    return f"{type(v).__name__} {v!r}"
+
+
+def _rule(message: str) -> PydanticCustomError:
+    return PydanticCustomError("uvms_rule", "{rule}", {"rule": message})
+
+
+def _rules(items: list[tuple[str, str]]) -> PydanticCustomError:
+    return PydanticCustomError(
+        "uvms_rules", "{summary}", {"rules": tuple(items), "summary": "; ".join(f"{p}: {m}" for p, m in items)}
+    )
+
+
+def _bounded(
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    abs_lt: float | None = None,
+    note: str = "",
+) -> Any:
+    if abs_lt is not None:
+        rule = f"|value| must be < {_num(abs_lt)}"
+    elif ge is not None and le is not None:
+        rule = f"must be between {_num(ge)} and {_num(le)}"
+    elif gt is not None:
+        rule = f"must be > {_num(gt)}"
+    elif ge is not None:
+        rule = f"must be >= {_num(ge)}"
+    else:
+        rule = "must be a finite number"
+    if note:
+        rule = f"{rule} ({note})"
+
+    def check(v: float) -> float:
+        ok = (
+            (ge is None or v >= ge)
+            and (gt is None or v > gt)
+            and (le is None or v <= le)
+            and (lt is None or v < lt)
+            and (abs_lt is None or abs(v) < abs_lt)
+        )
+        if not ok:
+            raise _rule(f"{rule}, got {v!r}")
+        return v
+
+    schema: dict[str, float] = {}
+    for key, bound in (("minimum", ge), ("exclusiveMinimum", gt), ("maximum", le), ("exclusiveMaximum", lt)):
+        if bound is not None:
+            schema[key] = bound
+    if abs_lt is not None:
+        schema.update(exclusiveMinimum=-abs_lt, exclusiveMaximum=abs_lt)
+    return Annotated[float, AfterValidator(check), Field(json_schema_extra=schema or None)]
+
+
+def _array(n: int | None, item: Any = float, *, min_items: int = 1, what: str = "numbers") -> Any:
+    def as_tuple(v: Any) -> Any:
+        if not isinstance(v, (list, tuple)):
+            shape = f"{n} {what}" if n is not None else what
+            raise _rule(f"expected an array of {shape}, got {_describe(v)}")
+        if n is not None and len(v) != n:
+            raise _rule(f"expected an array of {n} {what}, got {len(v)} item{'s' if len(v) != 1 else ''}")
+        if n is None and len(v) < min_items:
+            raise _rule(f"expected an array of at least {min_items} {what}, got {len(v)}")
+        return tuple(v)
+
+    typ = tuple[(item,) * n] if n is not None else tuple[item, ...]  # type: ignore[misc]
+    return Annotated[typ, BeforeValidator(as_tuple)]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(
+        strict=True,
+        frozen=True,
+        extra="forbid",
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
+        validate_default=False,
+    )
+
+
+Finite = _bounded()
+Positive = _bounded(gt=0.0)
+NonNegative = _bounded(ge=0.0)
+Tilt = _bounded(abs_lt=math.pi / 2, note="roll-pitch-yaw angles; pitch +-pi/2 is the ZYX singularity")
+
+
+def _auto_number_or_list(what: str) -> Any:
+    """``"auto"`` | a number > 0 | an array of numbers > 0 (its length is checked by the loader,
+    which knows the robot), with one clear error for anything else."""
+
+    def tag(v: Any) -> str | None:
+        if isinstance(v, str):
+            return "auto"
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return "number"
+        if isinstance(v, (list, tuple)):
+            return "list"
+        return None
+
+    return Annotated[
+        Union[
+            Annotated[Literal["auto"], Tag("auto")],
+            Annotated[Positive, Tag("number")],
+            Annotated[_array(None, Positive, what="numbers > 0"), Tag("list")],
+        ],
+        Discriminator(
+            tag,
+            custom_error_type="uvms_rule",
+            custom_error_message=f'expected "auto", a number > 0 or an array of numbers > 0 ({what})',
+        ),
+    ]
+
+
+def _number_or_list(what: str) -> Any:
+    def tag(v: Any) -> str | None:
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return "number"
+        if isinstance(v, (list, tuple)):
+            return "list"
+        return None
+
+    return Annotated[
+        Union[
+            Annotated[Positive, Tag("number")],
+            Annotated[_array(None, Positive, what="numbers > 0"), Tag("list")],
+        ],
+        Discriminator(
+            tag,
+            custom_error_type="uvms_rule",
+            custom_error_message=f"expected a number > 0 or an array of numbers > 0 ({what})",
+        ),
+    ]
+
+
+# --------------------------------------------------------------------------------------------
+# [reference.*]
+# --------------------------------------------------------------------------------------------
+
+
+class ForceReferenceConfig(_Section):
+    """``[reference.force]``: the desired normal contact force f_d(t), N."""
+
+    type: Literal["constant", "sine", "step"] = "constant"
+    """"constant" (f_d = value_N), "sine" (f_d = value_N + amplitude_N sin(frequency_radps t)) or
+    "step" (value_N before at_s, value_N + step_N from at_s on). Default "constant"."""
+
+    value_N: Positive = 4.0  # type: ignore[valid-type]
+    """The constant, mean or initial desired force, N; > 0. Default 4 (paper section 4.1)."""
+
+    amplitude_N: Finite = 0.0  # type: ignore[valid-type]
+    """Sine: amplitude, N; |amplitude_N| < value_N so that f_d stays > 0. Default 0."""
+
+    frequency_radps: NonNegative = 0.0  # type: ignore[valid-type]
+    """Sine: angular frequency, rad/s; >= 0. Default 0."""
+
+    step_N: Finite = 0.0  # type: ignore[valid-type]
+    """Step: the change of f_d at at_s, N; value_N + step_N must stay > 0. Default 0."""
+
+    at_s: NonNegative = 0.0  # type: ignore[valid-type]
+    """Step: when the step happens, s; >= 0. Default 0."""
+
+    def initial_N(self) -> float:
+        """f_d(0), N."""
+        if self.type == "step" and self.at_s <= 0.0:
+            return self.value_N + self.step_N
+        return self.value_N
+
+    @model_validator(mode="after")
+    def _stays_positive(self) -> ForceReferenceConfig:
+        if self.type == "sine" and abs(self.amplitude_N) >= self.value_N:
+            raise _rules(
+                [("amplitude_N", f"|amplitude_N| must be < value_N ({_num(self.value_N)}) so that f_d(t) "
+                                 f"stays > 0 (contact), got {self.amplitude_N!r}")]
+            )
+        if self.type == "step" and self.value_N + self.step_N <= 0.0:
+            raise _rules(
+                [("step_N", f"value_N + step_N must be > 0 so that f_d(t) stays > 0 (contact), "
+                            f"got {self.value_N!r} + {self.step_N!r}")]
+            )
+        return self
+
+
+class SinePathConfig(_Section):
+    """``[reference.path]`` with ``type = "sine"``: y_d = a_y sin(w_y t), z_d = a_z sin(w_z t)."""
+
+    type: Literal["sine"] = "sine"
+    """The path family; "sine" is the default."""
+
+    amplitude_m: _array(2, Finite) = (0.1, 0.05)  # type: ignore[valid-type]
+    """Amplitudes [a_y, a_z] on the panel, world axes, m. Default [0.1, 0.05]."""
+
+    frequency_radps: _array(2, NonNegative) = (0.2, 0.1)  # type: ignore[valid-type]
+    """Angular frequencies [w_y, w_z], rad/s; each >= 0 (0 holds that coordinate at 0).
+    Default [0.2, 0.1]."""
+
+
+class LinePathConfig(_Section):
+    """``[reference.path]`` with ``type = "line"``: a smooth back-and-forth along a segment,
+    p_d(t) = start + (end - start) (1 - cos(2 pi t / period_s)) / 2."""
+
+    type: Literal["line"] = "line"
+    """The path family: "line"."""
+
+    start_m: _array(2, Finite) = (-0.05, 0.0)  # type: ignore[valid-type]
+    """Where the path starts (and returns to), [y, z] on the panel, world axes, m.
+    Default [-0.05, 0]."""
+
+    end_m: _array(2, Finite) = (0.05, 0.0)  # type: ignore[valid-type]
+    """The far end, reached at period_s / 2, [y, z] on the panel, world axes, m. Default [0.05, 0]."""
+
+    period_s: Positive = 20.0  # type: ignore[valid-type]
+    """Time for one start-end-start cycle, s; > 0. Default 20."""
+
+
+class WaypointsPathConfig(_Section):
+    """``[reference.path]`` with ``type = "waypoints"``: through the points in order at a constant
+    speed, then holding the last one."""
+
+    type: Literal["waypoints"] = "waypoints"
+    """The path family: "waypoints"."""
+
+    points_m: _array(None, _array(2, Finite), min_items=2, what="[y, z] points")  # type: ignore[valid-type]
+    """The waypoints, an array of at least 2 [y, z] pairs on the panel, world axes, m. Required."""
+
+    speed_mps: Positive = 0.02  # type: ignore[valid-type]
+    """Speed along the path, m/s; > 0. Default 0.02."""
+
+
+class _UnknownPathType(BaseModel):
+    """Never validates: it exists so that a wrong ``type`` is reported at ``reference.path.type``."""
+
+    model_config = ConfigDict(strict=True, extra="ignore")
+    type: Literal["sine", "line", "waypoints"]
+
+
+_PATH_TYPES = ("sine", "line", "waypoints")
+
+
+def _path_tag(v: Any) -> str | None:
+    if isinstance(v, dict):
+        t = v.get("type", "sine")
+        return t if isinstance(t, str) and t in _PATH_TYPES else "unknown"
+    if isinstance(v, (SinePathConfig, LinePathConfig, WaypointsPathConfig)):
+        return v.type
+    return None
+
+
+PathConfig = Annotated[
+    Union[
+        Annotated[SinePathConfig, Tag("sine")],
+        Annotated[LinePathConfig, Tag("line")],
+        Annotated[WaypointsPathConfig, Tag("waypoints")],
+        Annotated[_UnknownPathType, Tag("unknown")],
+    ],
+    Discriminator(
+        _path_tag,
+        custom_error_type="uvms_rule",
+        custom_error_message='expected a table with type = "sine", "line" or "waypoints"',
+    ),
+]
+"""``[reference.path]``: one of the three path families, chosen by ``type`` (default "sine")."""
+
+
+class OrientationReferenceConfig(_Section):
+    """``[reference.orientation]``: the desired tool orientation R_d."""
+
+    rpy_rad: _array(3, Tilt) = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    """R_d as roll, pitch, yaw (ZYX, world to tool), rad; each |angle| < pi/2. [0, 0, 0] faces
+    the panel square on (paper section 4.1: R_d = I). Default [0, 0, 0]."""
+
+
+class ReferenceConfig(_Section):
+    """``[reference]``: the desired force, path on the panel and tool orientation."""
+
+    force: ForceReferenceConfig = Field(default_factory=ForceReferenceConfig)
+    """``[reference.force]``."""
+
+    path: PathConfig = Field(default_factory=SinePathConfig)  # type: ignore[valid-type]
+    """``[reference.path]``."""
+
+    orientation: OrientationReferenceConfig = Field(default_factory=OrientationReferenceConfig)
+    """``[reference.orientation]``."""
+
+
+# --------------------------------------------------------------------------------------------
+# [performance]
+# --------------------------------------------------------------------------------------------
+
+
+class EnvelopeConfig(_Section):
+    """A first-level performance envelope (paper eqs. 11-12): -M_lower rho(t) < e(t) < M_upper rho(t)
+    with rho(t) = (1 - rho_inf / max(M_lower, M_upper)) exp(-decay t) + rho_inf / max(M_lower, M_upper)."""
+
+    M_lower: Positive  # type: ignore[valid-type]
+    """Lower bound factor (the error may start as low as -M_lower), in the channel's unit
+    (N, m or dimensionless for orientation); > 0."""
+
+    M_upper: Positive  # type: ignore[valid-type]
+    """Upper bound factor (the error may start as high as M_upper), in the channel's unit; > 0."""
+
+    rho_inf: Positive  # type: ignore[valid-type]
+    """Steady-state envelope width, in the channel's unit; > 0 and <= max(M_lower, M_upper)
+    (eq. 12 divides it by max M: the normalised rho(t) must decrease from 1)."""
+
+    decay: Positive  # type: ignore[valid-type]
+    """Exponential decay rate l of rho(t), 1/s; > 0."""
+
+    @model_validator(mode="after")
+    def _decreasing(self) -> EnvelopeConfig:
+        m = max(self.M_lower, self.M_upper)
+        if self.rho_inf > m:
+            raise _rules(
+                [("rho_inf", f"must be <= max(M_lower, M_upper) = {_num(m)} so that rho(t) of eq. 12 "
+                             f"decreases from 1 (rho_inf / max(M) <= 1), got {self.rho_inf!r}")]
+            )
+        return self
+
+
+DEFAULT_ENVELOPES: dict[str, dict[str, float]] = {
+    "force": {"M_lower": 3.9, "M_upper": 1.0, "rho_inf": 0.4, "decay": 2.0},
+    "position": {"M_lower": 0.2, "M_upper": 0.2, "rho_inf": 0.03, "decay": 2.0},
+    "orientation": {"M_lower": 0.3, "M_upper": 0.3, "rho_inf": 0.07, "decay": 2.0},
+}
+"""The paper's values (section 4.1 and table 4); a partial inline table is completed from these."""
+
+
+class VelocityEnvelopeConfig(_Section):
+    """The second-level (velocity) envelopes (paper eqs. 20-21): |e_zeta_i| < rho_zeta_i(t) with
+    rho_zeta_i(t) = (rho0_i - rho_inf_i) exp(-decay t) + rho_inf_i."""
+
+    rho0: _auto_number_or_list("rho0") = "auto"  # type: ignore[valid-type]
+    """rho_zeta(0), in each DoF's unit (m/s, rad/s): "auto" (the controller's design, above the
+    initial reference velocity), one number > 0 for every DoF, or an array of n numbers > 0
+    (n = 10 for paper-auv, 8 for tank). Default "auto"."""
+
+    rho_inf: _auto_number_or_list("rho_inf") = "auto"  # type: ignore[valid-type]
+    """rho_zeta at steady state: "auto", a number > 0 or an array of n numbers > 0; where rho0 is
+    a number too, rho_inf <= rho0. Default "auto"."""
+
+    decay: Positive = 0.5  # type: ignore[valid-type]
+    """Decay rate l_zeta, 1/s; > 0. Default 0.5."""
+
+    @model_validator(mode="after")
+    def _decreasing(self) -> VelocityEnvelopeConfig:
+        a, b = self.rho0, self.rho_inf
+        if isinstance(a, str) or isinstance(b, str):
+            return self
+        if isinstance(a, tuple) and isinstance(b, tuple) and len(a) != len(b):
+            raise _rules([("rho_inf", f"must have as many items as rho0 ({len(a)}), got {len(b)}")])
+        n = max(len(a) if isinstance(a, tuple) else 1, len(b) if isinstance(b, tuple) else 1)
+        aa = a if isinstance(a, tuple) else (a,) * n
+        bb = b if isinstance(b, tuple) else (b,) * n
+        bad = [i for i in range(n) if bb[i] > aa[i]]
+        if bad:
+            i = bad[0]
+            raise _rules(
+                [("rho_inf", f"must be <= rho0 so that rho_zeta(t) decreases (eq. 20), got rho_inf "
+                             f"{bb[i]!r} > rho0 {aa[i]!r} for DoF {i + 1}")]
+            )
+        return self
+
+
+class PerformanceConfig(_Section):
+    """``[performance]``: the prescribed performance, first level (force, position, orientation)
+    and second level (velocity)."""
+
+    force_min_N: Positive = 0.1  # type: ignore[valid-type]
+    """Contact maintenance floor f_min, N; > 0: the force envelope must keep f > f_min.
+    Default 0.1 (section 4.1)."""
+
+    force_max_N: Positive = 5.0  # type: ignore[valid-type]
+    """Excessive-force ceiling f_max, N; > force_min_N. Default 5 (section 4.1)."""
+
+    force: EnvelopeConfig = Field(default_factory=lambda: EnvelopeConfig(**DEFAULT_ENVELOPES["force"]))
+    """Force error envelope, N. Default {M_lower 3.9, M_upper 1.0, rho_inf 0.4, decay 2.0}
+    (section 4.1, table 4)."""
+
+    position: EnvelopeConfig = Field(default_factory=lambda: EnvelopeConfig(**DEFAULT_ENVELOPES["position"]))
+    """Position error envelope (y and z), m. Default {0.2, 0.2, 0.03, 2.0} (table 4)."""
+
+    orientation: EnvelopeConfig = Field(
+        default_factory=lambda: EnvelopeConfig(**DEFAULT_ENVELOPES["orientation"])
+    )
+    """Orientation error envelope (eq. 8c, three components), dimensionless. Default
+    {0.3, 0.3, 0.07, 2.0} (table 4)."""
+
+    velocity: VelocityEnvelopeConfig = Field(default_factory=lambda: VelocityEnvelopeConfig())
+    """Velocity error envelopes. Default {rho0 "auto", rho_inf "auto", decay 0.5}."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _complete_envelopes(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            for channel, defaults in DEFAULT_ENVELOPES.items():
+                given = data.get(channel)
+                if isinstance(given, dict):
+                    data[channel] = {**defaults, **given}
+        return data
+
+    @model_validator(mode="after")
+    def _ordered(self) -> PerformanceConfig:
+        if self.force_max_N <= self.force_min_N:
+            raise _rules(
+                [("force_max_N", f"must be > force_min_N ({_num(self.force_min_N)}), got {self.force_max_N!r}")]
+            )
+        return self
+
+
+# --------------------------------------------------------------------------------------------
+# [controller]
+# --------------------------------------------------------------------------------------------
+
+ControllerMode = Literal["hardened", "paper", "baseline-pi", "baseline-impedance"]
+BreachAction = Literal["hold", "retract", "disarm"]
+
+
+class GainsConfig(_Section):
+    """Explicit control gains (``gains = { k = [...], k_zeta = ... }``); missing keys take the
+    paper's values (section 4.1)."""
+
+    k: _array(6, Positive) = (0.2, 0.2, 0.2, 0.2, 0.2, 0.2)  # type: ignore[valid-type]
+    """First-level gains [k_f, k_y, k_z, k_o1, k_o2, k_o3] (eq. 15), each > 0; k_f in
+    m/(N s) and the rest in 1/s. Default 0.2 each (section 4.1)."""
+
+    k_zeta: _number_or_list("k_zeta") = 2.0  # type: ignore[valid-type]
+    """Second-level gain K_zeta (eq. 24), N or N m per unit of the transformed error: one number
+    > 0 for every DoF or an array of n numbers > 0 (n = 10 for paper-auv, 8 for tank).
+    Default 2 (section 4.1)."""
+
+
+def _gains_tag(v: Any) -> str | None:
+    if isinstance(v, str):
+        return "auto"
+    if isinstance(v, (dict, GainsConfig)):
+        return "table"
+    return None
+
+
+class ControllerConfig(_Section):
+    """``[controller]``: which law runs and how it treats its measurements and breaches."""
+
+    mode: ControllerMode = "hardened"
+    """"hardened" (errata fixed, sampled-data gains, filters, weighted inverse, breach handling),
+    "paper" (eqs. 8-25 literally, errata included), "baseline-pi" or "baseline-impedance".
+    Default "hardened"."""
+
+    gains: Annotated[  # type: ignore[valid-type]
+        Union[Annotated[Literal["auto"], Tag("auto")], Annotated[GainsConfig, Tag("table")]],
+        Discriminator(
+            _gains_tag,
+            custom_error_type="uvms_rule",
+            custom_error_message='expected "auto" or a table { k = [6 numbers], k_zeta = ... }',
+        ),
+    ] = "auto"
+    """"auto" (the mode's own gain design) or a table { k = [6 numbers > 0], k_zeta = number > 0
+    or [n numbers > 0] }. Default "auto"."""
+
+    force_filter_hz: Positive = 20.0  # type: ignore[valid-type]
+    """Cut-off of the low-pass filter on the measured force before it enters the law, Hz; > 0.
+    Default 20."""
+
+    velocity_filter_hz: Positive = 30.0  # type: ignore[valid-type]
+    """Cut-off of the low-pass filter on the measured velocities, Hz; > 0. Default 30."""
+
+    breach_action: BreachAction = "retract"
+    """What the controller does when a normalised error reaches its bound: "hold" (keep station,
+    zero the interaction), "retract" (back away from the panel) or "disarm" (zero effort).
+    Default "retract"."""
+
+
+class ControllerSettings(_Section):
+    """Everything the controller needs from a scenario (``Scenario.controller_settings()``): no
+    plant model, only the robot's name (for its kinematics), its velocity dimension and the
+    sample period."""
+
+    reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
+    performance: PerformanceConfig = Field(default_factory=PerformanceConfig)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    robot: str = "paper-auv"
+    """The robot preset name (for the controller's kinematic description)."""
+    n_zeta: int = Field(default=10, ge=1)
+    """Dimension n of zeta = [vehicle velocities, joint rates] (10 for paper-auv, 8 for tank)."""
+    control_period_s: float = Field(default=1e-3, gt=0.0)
+    """The controller's sample period, s."""

@@ -1,0 +1,548 @@
+"""Scenario files: load, validate, split, dump (DESIGN section 3, docs/scenario.md).
+
+A scenario is one TOML file. This module reads it (a built-in name or a path), validates every
+key against the typed sections of ``uvms.sim.config`` (plant side) and ``uvms.controller.config``
+(controller side), checks the rules that span sections, and hands each side its part::
+
+    s = load_scenario("paper-sim")            # or load_scenario("my.toml")
+    plant = s.plant_settings()                # uvms.sim.config.PlantSettings
+    ctrl = s.controller_settings()            # uvms.controller.config.ControllerSettings
+    text = dump_scenario(s)                   # every default resolved; loads back to an equal s
+    s2 = with_overrides(s, {"contact.stiffness": 900.0})
+
+Every problem is reported as one line ``key.path: rule`` in :class:`ScenarioError`, all of them
+at once, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
+
+from uvms import __version__
+from uvms.controller.config import (
+    ControllerConfig,
+    ControllerSettings,
+    PerformanceConfig,
+    ReferenceConfig,
+)
+from uvms.sim.config import (
+    DEFAULT_FORCE_SENSOR,
+    ContactConfig,
+    CurrentConfig,
+    InitialConfig,
+    NoiseConfig,
+    PlantSettings,
+    RobotConfig,
+    TimingConfig,
+)
+
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "ZETA_DIM",
+    "builtin_names",
+    "load_scenario",
+    "loads_scenario",
+    "dump_scenario",
+    "with_overrides",
+    "scenario_json_schema",
+]
+
+ZETA_DIM: dict[str, int] = {"paper-auv": 10, "tank": 8}
+"""n = dim(zeta) = vehicle DoF + 4 joints: paper-auv 6 + 4 (section 4.1), tank 4 + 4 (section 4.2.1:
+surge, sway, heave, yaw). Arrays of per-DoF values (rho0, rho_inf, k_zeta) must have n items."""
+
+
+class ScenarioError(Exception):
+    """A scenario that cannot be used. ``errors`` holds one line per problem (``key.path: rule``);
+    ``source`` names the file (or ``<string>``). ``str()`` lists them all, one per line."""
+
+    def __init__(self, errors: list[str], source: str = "<string>") -> None:
+        self.errors: list[str] = list(errors)
+        self.source: str = source
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:
+        return "\n".join(f"{self.source}: {e}" for e in self.errors)
+
+
+# --------------------------------------------------------------------------------------------
+# The top-level model
+# --------------------------------------------------------------------------------------------
+
+
+def _check_name(v: str) -> str:
+    if not v.strip() or len(v) > 100 or "\n" in v:
+        raise PydanticCustomError("uvms_rule", "{rule}", {"rule": f"must be a non-empty single line of at most 100 characters, got {v!r}"})
+    return v
+
+
+def _check_duration(v: float) -> float:
+    if not 0.0 < v <= 86400.0:
+        raise PydanticCustomError("uvms_rule", "{rule}", {"rule": f"must be > 0 and <= 86400 (one day), got {v!r}"})
+    return v
+
+
+def _check_seed(v: int) -> int:
+    if v < 0:
+        raise PydanticCustomError("uvms_rule", "{rule}", {"rule": f"must be an integer >= 0, got {v}"})
+    return v
+
+
+class Scenario(BaseModel):
+    """One validated scenario: the plant-side sections (types from ``uvms.sim.config``) and the
+    controller-side ones (types from ``uvms.controller.config``). Frozen, hashable, comparable.
+    Build it with :func:`load_scenario` / :func:`loads_scenario` / :func:`with_overrides`."""
+
+    model_config = ConfigDict(
+        strict=True, frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True
+    )
+
+    name: Annotated[str, AfterValidator(_check_name)] = "unnamed"
+    """The scenario's name, one line of at most 100 characters. Default: the file's stem
+    ("unnamed" for a string)."""
+
+    description: str = ""
+    """One line saying what the scenario is for (shown by ``uvms scenarios``). Default ""."""
+
+    duration_s: Annotated[float, AfterValidator(_check_duration)] = 60.0
+    """Simulated duration of a run, s; > 0 and <= 86400. Default 60."""
+
+    seed: Annotated[int, AfterValidator(_check_seed)] = 1
+    """Seed of every random stream of a run (noise, gauss-markov current); an integer >= 0.
+    Default 1."""
+
+    robot: RobotConfig = Field(default_factory=RobotConfig)
+    """``[robot]``."""
+    timing: TimingConfig = Field(default_factory=TimingConfig)
+    """``[timing]``."""
+    initial: InitialConfig = Field(default_factory=InitialConfig)
+    """``[initial]``."""
+    contact: ContactConfig = Field(default_factory=ContactConfig)
+    """``[contact]``."""
+    current: CurrentConfig = Field(default_factory=CurrentConfig)
+    """``[current]``."""
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    """``[noise]``."""
+    reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
+    """``[reference.force]``, ``[reference.path]``, ``[reference.orientation]``."""
+    performance: PerformanceConfig = Field(default_factory=PerformanceConfig)
+    """``[performance]``."""
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    """``[controller]``."""
+
+    @property
+    def n_zeta(self) -> int:
+        """dim(zeta) for this robot (see :data:`ZETA_DIM`)."""
+        return ZETA_DIM[self.robot.preset]
+
+    def plant_settings(self) -> PlantSettings:
+        """What the plant needs: robot, timing, initial state, contact, current, noise, seed."""
+        return PlantSettings(
+            robot=self.robot,
+            timing=self.timing,
+            initial=self.initial,
+            contact=self.contact,
+            current=self.current,
+            noise=self.noise,
+            seed=self.seed,
+        )
+
+    def controller_settings(self) -> ControllerSettings:
+        """What the controller needs: references, performance, controller options, plus the robot's
+        name, dim(zeta) and the control period. Nothing of the plant model."""
+        return ControllerSettings(
+            reference=self.reference,
+            performance=self.performance,
+            controller=self.controller,
+            robot=self.robot.preset,
+            n_zeta=self.n_zeta,
+            control_period_s=self.timing.control_period_s,
+        )
+
+    def summary(self) -> str:
+        """``NAME (robot PRESET, DURATION s, controller MODE)``."""
+        return (
+            f"{self.name} (robot {self.robot.preset}, {self.duration_s:g} s, "
+            f"controller {self.controller.mode})"
+        )
+
+    @model_validator(mode="after")
+    def _cross_section_rules(self) -> Scenario:
+        problems: list[tuple[str, str]] = []
+        n = ZETA_DIM[self.robot.preset]
+        per_dof = f"one per DoF of zeta: {n} for robot {self.robot.preset}"
+        vel = self.performance.velocity
+        for key in ("rho0", "rho_inf"):
+            v = getattr(vel, key)
+            if isinstance(v, tuple) and len(v) != n:
+                problems.append((f"performance.velocity.{key}", f"expected an array of {n} numbers ({per_dof}), got {len(v)}"))
+        gains = self.controller.gains
+        if not isinstance(gains, str) and isinstance(gains.k_zeta, tuple) and len(gains.k_zeta) != n:
+            problems.append(("controller.gains.k_zeta", f"expected an array of {n} numbers ({per_dof}), got {len(gains.k_zeta)}"))
+
+        # The errors at t = 0 must lie inside their envelopes (rho(0) = 1): eq. 11 needs xi(0)
+        # inside (-M_lower, M_upper), or the transformed error of eq. 13 is undefined.
+        env = self.performance.force
+        f_d0 = self.reference.force.initial_N()
+        e_f0 = self.initial.force_N - f_d0
+        if not -env.M_lower < e_f0 < env.M_upper:
+            problems.append((
+                "initial.force_N",
+                f"the initial force error f(0) - f_d(0) = {self.initial.force_N:g} - {f_d0:g} = {e_f0:g} N must lie "
+                f"strictly inside the force envelope at t = 0, (-M_lower, M_upper) = ({-env.M_lower:g}, "
+                f"{env.M_upper:g}) (eq. 11 needs xi(0) inside its bounds)",
+            ))
+        env = self.performance.position
+        for i, e in enumerate(self.initial.position_error_m):
+            if not -env.M_lower < e < env.M_upper:
+                problems.append((
+                    f"initial.position_error_m[{i}]",
+                    f"must lie strictly inside the position envelope at t = 0, (-M_lower, M_upper) = "
+                    f"({-env.M_lower:g}, {env.M_upper:g}) (eq. 11 needs xi(0) inside its bounds), got {e!r}",
+                ))
+        nyquist = 0.5 / self.timing.physics_step_s
+        if self.noise.force_lowpass_hz >= nyquist:
+            problems.append((
+                "noise.force_lowpass_hz",
+                f"must be below the physics Nyquist frequency 0.5 / physics_step_s = {nyquist:g} Hz (or 0 = none), "
+                f"got {self.noise.force_lowpass_hz!r}",
+            ))
+        if problems:
+            raise PydanticCustomError(
+                "uvms_rules", "{summary}",
+                {"rules": tuple(problems), "summary": "; ".join(f"{p}: {m}" for p, m in problems)},
+            )
+        return self
+
+
+# --------------------------------------------------------------------------------------------
+# Turning pydantic's errors into "key.path: rule" lines
+# --------------------------------------------------------------------------------------------
+
+
+def _describe(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"boolean {str(v).lower()}"
+    if isinstance(v, int):
+        return f"integer {v}"
+    if isinstance(v, float):
+        return f"float {v!r}"
+    if isinstance(v, str):
+        return f'string "{v}"'
+    if isinstance(v, (list, tuple)):
+        text = repr(list(v))
+        return f"array {text if len(text) <= 60 else text[:57] + '...'}"
+    if isinstance(v, dict):
+        return "table {" + ", ".join(map(str, v)) + "}"
+    return f"{type(v).__name__} {v}"
+
+
+def _unwrap(ann: Any) -> tuple[Any, list[Any]]:
+    meta: list[Any] = []
+    while typing.get_origin(ann) is Annotated:
+        meta.extend(ann.__metadata__)
+        ann = ann.__origin__
+    return ann, meta
+
+
+def _is_model(ann: Any) -> bool:
+    return isinstance(ann, type) and issubclass(ann, BaseModel)
+
+
+class _Where(typing.NamedTuple):
+    path: str  # the TOML key path, e.g. "reference.path.points_m[1][0]"
+    annotation: Any  # the type expected at that path (None when unknown)
+    owner: type[BaseModel] | None  # the model whose key is last in the path
+    union_message: str | None  # the custom message of the tagged union passed through last
+
+
+def _locate(root: type[BaseModel], loc: tuple[Any, ...]) -> _Where:
+    """Follow a pydantic error location through the models, dropping union tags."""
+    path = ""
+    ann: Any = root
+    owner: type[BaseModel] | None = None
+    union_message: str | None = None
+    for el in loc:
+        base, meta = _unwrap(ann)
+        if isinstance(el, int):
+            path += f"[{el}]"
+            args = typing.get_args(base)
+            if args and args[-1] is Ellipsis:
+                ann = args[0]
+            elif el < len(args):
+                ann = args[el]
+            else:
+                ann = None
+            continue
+        if _is_model(base):
+            owner = base
+            path += ("." if path else "") + str(el)
+            field = base.model_fields.get(str(el))
+            if field is None:
+                ann = None
+            else:
+                ann = Annotated[(field.annotation, *field.metadata)] if field.metadata else field.annotation
+            continue
+        if typing.get_origin(base) in (Union, types.UnionType):
+            disc = next((m for m in meta if isinstance(m, Discriminator)), None)
+            union_message = disc.custom_error_message if disc is not None else None
+            chosen = None
+            for arg in typing.get_args(base):
+                if any(isinstance(m, Tag) and m.tag == el for m in _unwrap(arg)[1]):
+                    chosen = arg
+                    break
+            ann = chosen
+            continue
+        path += ("." if path else "") + str(el)
+        ann = None
+    return _Where(path, ann, owner, union_message)
+
+
+_TYPE_NAMES = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "string_type": "a string",
+    "bool_type": "a boolean (true or false)",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+    "dict_type": "a table",
+    "tuple_type": "an array",
+    "list_type": "an array",
+}
+
+
+def _messages(err: Mapping[str, Any], root: type[BaseModel] = Scenario) -> list[str]:
+    where = _locate(root, tuple(err.get("loc", ())))
+    etype = err["type"]
+    ctx = err.get("ctx") or {}
+    value = err.get("input")
+    prefix = where.path or "(top level)"
+    if etype == "uvms_rules":
+        out = []
+        for rel, message in ctx["rules"]:
+            full = f"{where.path}.{rel}" if where.path else rel
+            out.append(f"{full}: {message}")
+        return out
+    if etype == "uvms_rule":
+        return [f"{prefix}: {ctx.get('rule', err.get('msg'))}"]
+    if etype == "extra_forbidden":
+        allowed = ", ".join(where.owner.model_fields) if where.owner is not None else "?"
+        return [f"{prefix}: unknown key; allowed: {allowed}"]
+    if etype == "missing":
+        return [f"{prefix}: missing required key"]
+    if etype == "literal_error":
+        if where.union_message and where.path.rsplit(".", 1)[-1] != "type":
+            return [f"{prefix}: {where.union_message}, got {_describe(value)}"]
+        base = _unwrap(where.annotation)[0] if where.annotation is not None else None
+        if typing.get_origin(base) is Literal:
+            choices = ", ".join(f'"{c}"' for c in typing.get_args(base))
+        else:
+            choices = ctx.get("expected", "?")
+        return [f"{prefix}: must be one of {choices}, got {_describe(value)}"]
+    if etype in _TYPE_NAMES:
+        return [f"{prefix}: expected {_TYPE_NAMES[etype]}, got {_describe(value)}"]
+    if etype == "finite_number":
+        return [f"{prefix}: must be a finite number (not nan or inf), got {_describe(value)}"]
+    return [f"{prefix}: {err.get('msg', etype)}, got {_describe(value)}"]
+
+
+def _validate(data: Any, source: str) -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError([f"(top level): expected a table, got {_describe(data)}"], source)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        errors: list[str] = []
+        for err in exc.errors(include_url=False):
+            for line in _messages(err):
+                if line not in errors:
+                    errors.append(line)
+        raise ScenarioError(errors, source) from None
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+
+
+def _builtin_dir() -> Any:
+    return resources.files("uvms").joinpath("scenarios")
+
+
+def builtin_names() -> list[str]:
+    """The built-in scenarios (``uvms/scenarios/*.toml``), sorted."""
+    return sorted(
+        entry.name[: -len(".toml")]
+        for entry in _builtin_dir().iterdir()
+        if entry.name.endswith(".toml") and entry.is_file()
+    )
+
+
+def loads_scenario(text: str, source: str = "<string>", *, default_name: str | None = None) -> Scenario:
+    """Parse and validate scenario TOML ``text``. ``source`` names it in errors; ``default_name``
+    is used when the text has no ``name`` key (else "unnamed")."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        line, col = getattr(exc, "lineno", None), getattr(exc, "colno", None)
+        if "line" not in message and line is not None:
+            message = f"{message} (at line {line}, column {col})"
+        raise ScenarioError([f"TOML syntax error: {message}"], source) from None
+    if default_name is not None and "name" not in data:
+        data["name"] = default_name
+    return _validate(data, source)
+
+
+def _looks_like_path(s: str) -> bool:
+    return s.endswith(".toml") or "/" in s or "\\" in s
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name (``"paper-sim"``, ``"tank"``) or a scenario file by path.
+
+    A string ending in ``.toml`` or containing a path separator is a path; any other string is a
+    built-in name, or else an existing file. An unknown name raises :class:`ScenarioError` listing
+    the built-ins."""
+    if isinstance(name_or_path, str) and not _looks_like_path(name_or_path):
+        if name_or_path in builtin_names():
+            text = _builtin_dir().joinpath(f"{name_or_path}.toml").read_text(encoding="utf-8")
+            return loads_scenario(text, source=f"built-in {name_or_path}", default_name=name_or_path)
+        if not Path(name_or_path).is_file():
+            raise ScenarioError(
+                [f"unknown scenario; built-ins: {', '.join(builtin_names())} (or give the path of a .toml file)"],
+                source=name_or_path,
+            )
+    path = Path(name_or_path)
+    source = str(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(["no such file"], source) from None
+    except IsADirectoryError:
+        raise ScenarioError(["is a directory, not a scenario file"], source) from None
+    except OSError as exc:
+        raise ScenarioError([f"cannot read: {exc.strerror or exc}"], source) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError([f"not UTF-8 text (byte {exc.start})"], source) from None
+    return loads_scenario(text, source=source, default_name=path.stem)
+
+
+def _plain(v: Any) -> Any:
+    """Python data TOML can hold: tuples and numpy values become lists and scalars."""
+    if isinstance(v, BaseModel):
+        return _plain(v.model_dump())
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if type(v).__module__ == "numpy" and hasattr(v, "tolist"):
+        return _plain(v.tolist())
+    return v
+
+
+def _as_data(s: Scenario) -> dict[str, Any]:
+    return _plain(s.model_dump(mode="python"))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write a non-finite float: {v!r}")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON's escapes are all valid TOML basic-string escapes
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+_SUBTABLE_SECTIONS = {"reference"}  # written as [reference.force] etc.; other nested tables are inline
+
+
+def dump_scenario(s: Scenario) -> str:
+    """The scenario as TOML with every default written out; ``loads_scenario`` of it equals ``s``."""
+    data = _as_data(s)
+    lines = [
+        f"# Scenario \"{s.name}\", resolved by uvms {__version__}: every default written out.",
+        "# Keys, units and ranges: docs/scenario.md. Check it with `uvms scenario check FILE`.",
+        "",
+    ]
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    for key, value in data.items():
+        if key not in tables:
+            lines.append(f"{key} = {_toml_value(value)}")
+    for section, body in tables.items():
+        if section in _SUBTABLE_SECTIONS:
+            for sub, sub_body in body.items():
+                lines += ["", f"[{section}.{sub}]"]
+                lines += [f"{k} = {_toml_value(v)}" for k, v in sub_body.items()]
+        else:
+            lines += ["", f"[{section}]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+    text = "\n".join(lines) + "\n"
+    tomllib.loads(text)  # never hand out a file we cannot read back
+    return text
+
+
+def with_overrides(s: Scenario, overrides: Mapping[str, Any]) -> Scenario:
+    """A copy of ``s`` with dotted keys replaced, validated exactly like a file.
+
+    ``with_overrides(s, {"contact.stiffness": 900.0, "performance.force.M_lower": 3.0})``. A value
+    may be a table (dict) to replace a whole section. Two conveniences: changing ``robot.preset``
+    without ``robot.force_sensor`` re-resolves the sensor to the new preset's default, and changing
+    ``reference.path.type`` starts that table afresh (the old path family's keys are dropped; the
+    new family's defaults apply unless overridden too)."""
+    data = _as_data(s)
+    source = f"{s.name} (with overrides)"
+    errors: list[str] = []
+    new_type = overrides.get("reference.path.type")
+    if new_type is not None and new_type != data["reference"]["path"].get("type"):
+        data["reference"]["path"] = {"type": new_type}
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if not all(parts):
+            errors.append(f"{key}: not a dotted key path")
+            continue
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            nxt = node.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                errors.append(f"{key}: cannot set, {'.'.join(parts[: i + 1])} is not a table")
+                break
+            node = nxt
+        else:
+            node[parts[-1]] = _plain(value)
+    if errors:
+        raise ScenarioError(errors, source)
+    if "robot.preset" in overrides and "robot.force_sensor" not in overrides:
+        robot = data.get("robot")
+        if isinstance(robot, dict) and robot.get("preset") in DEFAULT_FORCE_SENSOR:
+            robot["force_sensor"] = DEFAULT_FORCE_SENSOR[robot["preset"]]
+    return _validate(data, source)
+
+
+def scenario_json_schema() -> dict[str, Any]:
+    """The JSON schema of a scenario file (for outside tooling; ``uvms scenario schema``)."""
+    return Scenario.model_json_schema()
+
