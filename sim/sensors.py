@@ -122,19 +122,19 @@ def loadcell_forces(f_normal_N: float, contact_yz_m, layout: LoadCellLayout) -> 
     A contact point outside the panel is clamped to its edge (the plant's contact model decides
     whether there is contact at all; this only distributes the load).
     """
-    corners = np.asarray(layout.corners_yz_m)
-    y0, y1 = float(corners[:, 0].min()), float(corners[:, 0].max())
-    z0, z1 = float(corners[:, 1].min()), float(corners[:, 1].max())
+    corners = layout.corners_yz_m
+    y0 = min(c[0] for c in corners)
+    y1 = max(c[0] for c in corners)
+    z0 = min(c[1] for c in corners)
+    z1 = max(c[1] for c in corners)
     y = min(max(float(contact_yz_m[0]), y0), y1)
     z = min(max(float(contact_yz_m[1]), z0), z1)
     s = (y - y0) / (y1 - y0)
     t = (z - z0) / (z1 - z0)
-    out = np.empty(4)
-    for i in range(4):
-        wy = s if corners[i, 0] == y1 else 1.0 - s
-        wz = t if corners[i, 1] == z1 else 1.0 - t
-        out[i] = f_normal_N * wy * wz
-    return out
+    f = float(f_normal_N)
+    return np.array(
+        [f * (s if cy == y1 else 1.0 - s) * (t if cz == z1 else 1.0 - t) for cy, cz in corners]
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,17 +208,23 @@ def truncated_normal_std(c: float) -> float:
 def _truncated_normal(rng: np.random.Generator, size: int, c: float) -> np.ndarray:
     """Standard normal draws truncated at +-c by rejection (exact truncated distribution)."""
     n = rng.standard_normal(size)
-    bad = np.abs(n) > c
-    while bad.any():
-        n[bad] = rng.standard_normal(int(bad.sum()))
+    while size and np.abs(n).max() > c:
         bad = np.abs(n) > c
+        n[bad] = rng.standard_normal(int(bad.sum()))
     return n
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a b, scalar first."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+def _perturb_quat(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """q exp(v): q (scalar first) turned by the small rotation vector v (body axes)."""
+    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle == 0.0:
+        return np.array(q, dtype=float)
+    bw = math.cos(0.5 * angle)
+    k = math.sin(0.5 * angle) / angle
+    bx, by, bz = k * vx, k * vy, k * vz
+    aw, ax, ay, az = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    # Hamilton product q b
     return np.array(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -227,13 +233,6 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             aw * bz + ax * by - ay * bx + az * bw,
         ]
     )
-
-
-def _rotvec_quat(v: np.ndarray) -> np.ndarray:
-    angle = math.sqrt(float(v @ v))
-    if angle == 0.0:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate(([math.cos(0.5 * angle)], (math.sin(0.5 * angle) / angle) * v))
 
 
 def _wrist_true_N(true: TrueSignals, params: NoiseParams) -> np.ndarray:
@@ -310,7 +309,7 @@ def measure(
 
     p_meas = p + params.position_std_m * d_p
     if params.attitude_std_rad > 0.0:
-        q_meas = _quat_mul(q, _rotvec_quat(params.attitude_std_rad * d_att))
+        q_meas = _perturb_quat(q, params.attitude_std_rad * d_att)
         norm = math.sqrt(float(q_meas @ q_meas))
         q_meas = q_meas / norm if norm > 0.0 else q.copy()
     else:
@@ -333,7 +332,7 @@ def measure(
         cells = cells * (1.0 + s * d_f) + 0.25 * params.force_bias_N
         filt = _lowpass(state.cells_filter_N, cells, fc, dt_s)
         r = 0.25 * params.force_range_N
-        cells_meas = np.clip(filt, -r, r)
+        cells_meas = filt.copy() if math.isinf(r) else np.minimum(np.maximum(filt, -r), r)
         f_meas = float(cells_meas.sum())
         new_state = SensorState(wrist_filter_N=state.wrist_filter_N, cells_filter_N=filt)
 

@@ -212,6 +212,27 @@ def _min_norm_solve(A, r, G, V, y, x):
 
 
 @njit(cache=True)
+def _clip(u, u_min, u_max):
+    for j in range(u.shape[0]):
+        if u[j] > u_max[j]:
+            u[j] = u_max[j]
+        elif u[j] < u_min[j]:
+            u[j] = u_min[j]
+
+
+@njit(cache=True)
+def _actuated_err2(tau, B, u, mask):
+    """|mask * (tau - B u)|^2."""
+    e = 0.0
+    for i in range(6):
+        w = 0.0
+        for j in range(B.shape[1]):
+            w += B[i, j] * u[j]
+        e += mask[i] * (tau[i] - w) ** 2
+    return e
+
+
+@njit(cache=True)
 def allocate(tau_body, B, weights, u_min, u_max, actuated):
     """Thrusts u (N,) that produce tau_body (6,) on the actuated rows, within [u_min, u_max].
 
@@ -221,10 +242,12 @@ def allocate(tau_body, B, weights, u_min, u_max, actuated):
     whose solution leaves [u_min, u_max] are frozen at the limit they crossed and the remaining
     demand is re-solved with the free ones, at most N times. When the demand is infeasible the
     result is clipped into the limits and is as close as the method gets (not the optimum of a
-    constrained least-squares problem); if the uniformly scaled unconstrained solution (which
-    keeps the demanded direction) leaves a smaller actuated-wrench error, that is returned
-    instead, so for u_min < 0 < u_max the produced wrench always has a positive dot product
-    with the demand.
+    constrained least-squares problem). After a redistribution the result is compared with
+    two fallbacks, the uniformly scaled unconstrained solution (which keeps the demanded
+    direction) and the clipped one, and the one with the smallest actuated-wrench error
+    |tau_a - B_a u| is returned: never worse than bare clipping of the same weighted
+    pseudo-inverse, and (for u_min < 0 < u_max and B_a of full row rank) the produced wrench
+    has a positive dot product with any nonzero demand.
 
     Arguments are float64 arrays: tau_body (6,), B (6, N), weights (N,) > 0, u_min (N,),
     u_max (N,), actuated (6,) 0/1 mask. Any NaN/inf entry, a non-positive weight or
@@ -258,7 +281,7 @@ def allocate(tau_body, B, weights, u_min, u_max, actuated):
     for i in range(6):
         mask[i] = 1.0 if actuated[i] > 0.5 else 0.0
 
-    u0 = np.empty(n)  # the unconstrained solution, for the direction-preserving fallback
+    u0 = np.empty(n)  # the unconstrained solution, for the fallbacks
     redistributed = False
     for _it in range(n + 1):
         # Residual demand on the actuated rows after the frozen thrusters' share.
@@ -297,37 +320,32 @@ def allocate(tau_body, B, weights, u_min, u_max, actuated):
         redistributed = True
         if n_free == 0:
             break
+    # Each pass freezes at least one thruster, so the loop ends with every free thruster
+    # inside its limits; the clip is a safety net against rounding.
+    _clip(u, u_min, u_max)
     if redistributed:
-        # Something saturated. Redistribution fits the residual in the least-squares sense and
-        # can trade a whole DoF away (e.g. all surge for sway); the scaled unconstrained
-        # solution s u0 keeps the demanded direction exactly. Keep whichever leaves the
-        # smaller actuated-wrench error: then |tau - B u| < |tau| whenever s > 0, so the
-        # produced wrench has a positive dot product with the demand.
+        # Redistribution fits each residual in the least-squares sense and can trade a whole
+        # DoF away (e.g. all surge for sway), and now and then ends worse than bare clipping.
+        # Two cheap fallbacks: the scaled unconstrained solution s u0 (keeps the demanded
+        # direction exactly) and the clipped one. Keep whichever leaves the smallest
+        # actuated-wrench error: never worse than clipping, and |tau - B u| <= (1 - s)|tau|,
+        # so for s > 0 the produced wrench has a positive dot product with the demand.
+        e_best = _actuated_err2(tau_body, B, u, mask)
         s = 1.0
         for j in range(n):
             if u0[j] > u_max[j]:
                 s = min(s, max(u_max[j], 0.0) / u0[j])
             elif u0[j] < u_min[j]:
                 s = min(s, min(u_min[j], 0.0) / u0[j])
-        e_rpi = 0.0
-        e_scaled = 0.0
-        for i in range(6):
-            w_rpi = 0.0
-            w_scaled = 0.0
+        for candidate in range(2):
             for j in range(n):
-                w_rpi += B[i, j] * u[j]
-                w_scaled += B[i, j] * s * u0[j]
-            e_rpi += mask[i] * (tau_body[i] - w_rpi) ** 2
-            e_scaled += mask[i] * (tau_body[i] - w_scaled) ** 2
-        if e_scaled < e_rpi:
-            for j in range(n):
-                u[j] = s * u0[j]
-    # Redistribution can stop with free thrusters still outside (N passes used up): clip.
-    for j in range(n):
-        if u[j] > u_max[j]:
-            u[j] = u_max[j]
-        elif u[j] < u_min[j]:
-            u[j] = u_min[j]
+                x[j] = s * u0[j] if candidate == 0 else u0[j]
+            _clip(x, u_min, u_max)
+            e = _actuated_err2(tau_body, B, x, mask)
+            if e < e_best:
+                e_best = e
+                for j in range(n):
+                    u[j] = x[j]
     return u
 
 
