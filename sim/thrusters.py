@@ -400,8 +400,9 @@ def paper_auv_layout() -> ThrusterLayout:
         (0.0, 0.0, 1.0),
     )
     # +-20 N each (our choice): 4 x 20 x cos45 = 57 N surge, 80 N heave, far above the 4-5 N
-    # contact force plus the drag of a 0.1 m/s current on this hull (~1 N), so the contact task
-    # runs well inside the limits with margin for transients.
+    # contact force plus the drag of a 0.1 m/s current on this hull (0.5 rho Cd A v^2 with
+    # rho = 1025, Cd ~ 1, A = 0.64 x 0.25 m^2 side-on: ~0.8 N), so the contact task runs well
+    # inside the limits with margin for transients.
     n = len(positions)
     return ThrusterLayout(
         positions_body_m=np.array(positions),
