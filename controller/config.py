@@ -215,7 +215,8 @@ class ForceReferenceConfig(_Section):
 
     type: Literal["constant", "sine", "step"] = "constant"
     """"constant" (f_d = value_N), "sine" (f_d = value_N + amplitude_N sin(frequency_radps t)) or
-    "step" (value_N before at_s, value_N + step_N from at_s on). Default "constant"."""
+    "step" (value_N, then value_N + step_N from at_s on, smoothed over 0.5 s by
+    ``controller.references``). f_d(0) = value_N in every case. Default "constant"."""
 
     value_N: Positive = 4.0  # type: ignore[valid-type]
     """The constant, mean or initial desired force, N; > 0. Default 4 (paper section 4.1)."""
@@ -231,12 +232,6 @@ class ForceReferenceConfig(_Section):
 
     at_s: NonNegative = 0.0  # type: ignore[valid-type]
     """Step: when the step happens, s; >= 0. Default 0."""
-
-    def initial_N(self) -> float:
-        """f_d(0), N."""
-        if self.type == "step" and self.at_s <= 0.0:
-            return self.value_N + self.step_N
-        return self.value_N
 
     @model_validator(mode="after")
     def _stays_positive(self) -> ForceReferenceConfig:
@@ -257,7 +252,7 @@ class SinePathConfig(_Section):
     """``[reference.path]`` with ``type = "sine"``: y_d = a_y sin(w_y t), z_d = a_z sin(w_z t)."""
 
     type: Literal["sine"] = "sine"
-    """The path family; "sine" is the default."""
+    """The path family: "sine", "line" or "waypoints". Default "sine"."""
 
     amplitude_m: _array(2, Finite) = (0.1, 0.05)  # type: ignore[valid-type]
     """Amplitudes [a_y, a_z] on the panel, world axes, m. Default [0.1, 0.05]."""
@@ -272,7 +267,7 @@ class LinePathConfig(_Section):
     p_d(t) = start + (end - start) (1 - cos(2 pi t / period_s)) / 2."""
 
     type: Literal["line"] = "line"
-    """The path family: "line"."""
+    """The path family: "line" (must be given to choose this family)."""
 
     start_m: _array(2, Finite) = (-0.05, 0.0)  # type: ignore[valid-type]
     """Where the path starts (and returns to), [y, z] on the panel, world axes, m.
@@ -286,17 +281,18 @@ class LinePathConfig(_Section):
 
 
 class WaypointsPathConfig(_Section):
-    """``[reference.path]`` with ``type = "waypoints"``: through the points in order at a constant
-    speed, then holding the last one."""
+    """``[reference.path]`` with ``type = "waypoints"``: through the points in order, one
+    minimum-jerk segment per pair (average speed speed_mps, at rest at every point), then holding
+    the last one."""
 
     type: Literal["waypoints"] = "waypoints"
-    """The path family: "waypoints"."""
+    """The path family: "waypoints" (must be given to choose this family)."""
 
     points_m: _array(None, _array(2, Finite), min_items=2, what="[y, z] points")  # type: ignore[valid-type]
     """The waypoints, an array of at least 2 [y, z] pairs on the panel, world axes, m. Required."""
 
     speed_mps: Positive = 0.02  # type: ignore[valid-type]
-    """Speed along the path, m/s; > 0. Default 0.02."""
+    """Average speed along each segment, m/s; > 0. Default 0.02."""
 
 
 class _UnknownPathType(BaseModel):
@@ -346,13 +342,13 @@ class ReferenceConfig(_Section):
     """``[reference]``: the desired force, path on the panel and tool orientation."""
 
     force: ForceReferenceConfig = Field(default_factory=ForceReferenceConfig)
-    """``[reference.force]``."""
+    """``[reference.force]``: the desired force. Default: constant 4 N."""
 
     path: PathConfig = Field(default_factory=SinePathConfig)  # type: ignore[valid-type]
-    """``[reference.path]``."""
+    """``[reference.path]``: the desired path on the panel. Default: the sine path's defaults."""
 
     orientation: OrientationReferenceConfig = Field(default_factory=OrientationReferenceConfig)
-    """``[reference.orientation]``."""
+    """``[reference.orientation]``: the desired tool orientation. Default: R_d = I."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -366,17 +362,18 @@ class EnvelopeConfig(_Section):
 
     M_lower: Positive  # type: ignore[valid-type]
     """Lower bound factor (the error may start as low as -M_lower), in the channel's unit
-    (N, m or dimensionless for orientation); > 0."""
+    (N, m or dimensionless for orientation); > 0. Default: the channel's (see PerformanceConfig)."""
 
     M_upper: Positive  # type: ignore[valid-type]
-    """Upper bound factor (the error may start as high as M_upper), in the channel's unit; > 0."""
+    """Upper bound factor (the error may start as high as M_upper), in the channel's unit; > 0.
+    Default: the channel's."""
 
     rho_inf: Positive  # type: ignore[valid-type]
     """Steady-state envelope width, in the channel's unit; > 0 and <= max(M_lower, M_upper)
-    (eq. 12 divides it by max M: the normalised rho(t) must decrease from 1)."""
+    (eq. 12 divides it by max M: the normalised rho(t) must decrease from 1). Default: the channel's."""
 
     decay: Positive  # type: ignore[valid-type]
-    """Exponential decay rate l of rho(t), 1/s; > 0."""
+    """Exponential decay rate l of rho(t), 1/s; > 0. Default: the channel's."""
 
     @model_validator(mode="after")
     def _decreasing(self) -> EnvelopeConfig:

@@ -322,27 +322,29 @@ class NoiseConfig(_Section):
 
     relative_std: _bounded(ge=0.0, le=0.5) = 0.05  # type: ignore[valid-type]
     """Multiplicative Gaussian noise on the force and velocity signals, measured = true * (1 +
-    relative_std * N(0, 1)); dimensionless, 0 to 0.5. Default 0.05 (section 4.1: 5 %)."""
+    relative_std * n), n ~ N(0, 1) (bounded: the sim truncates n at 3 sigma); dimensionless, 0 to
+    0.5. Default 0.05 (section 4.1: 5 %)."""
 
     position_std_m: NonNegative = 0.0005  # type: ignore[valid-type]
     """Additive Gaussian noise on measured positions, std in m; >= 0. Default 0.0005."""
 
     attitude_std_rad: NonNegative = 0.001  # type: ignore[valid-type]
-    """Additive Gaussian noise on measured vehicle attitude, std in rad; >= 0. Default 0.001."""
+    """Noise on the measured vehicle attitude: std of each component of a small random rotation
+    vector, rad; >= 0. Default 0.001."""
 
     joint_std_rad: NonNegative = 0.0002  # type: ignore[valid-type]
     """Additive Gaussian noise on measured joint angles, std in rad; >= 0. Default 0.0002."""
 
     force_bias_N: Finite = 0.0  # type: ignore[valid-type]
-    """Constant offset of the force sensor, N; any finite value. Default 0."""
+    """Constant offset of the measured normal force, N; any finite value. Default 0."""
 
     force_lowpass_hz: NonNegative = 0.0  # type: ignore[valid-type]
     """Cut-off of the force sensor's own first-order anti-alias filter, Hz; 0 = none, otherwise
     > 0 and below the physics Nyquist frequency 0.5 / physics_step_s. Default 0."""
 
     force_range_N: Positive = 50.0  # type: ignore[valid-type]
-    """Force sensor saturation: readings are clipped to [-force_range_N, force_range_N], N; > 0.
-    Default 50."""
+    """Force sensor saturation, N; > 0: a wrist sensor clips each axis at +-force_range_N, each of
+    the 4 load cells at +-force_range_N / 4. Default 50."""
 
 
 class PlantSettings(_Section):

@@ -124,23 +124,24 @@ class Scenario(BaseModel):
     Default 1."""
 
     robot: RobotConfig = Field(default_factory=RobotConfig)
-    """``[robot]``."""
+    """``[robot]``. Default: every key at its default."""
     timing: TimingConfig = Field(default_factory=TimingConfig)
-    """``[timing]``."""
+    """``[timing]``. Default: every key at its default."""
     initial: InitialConfig = Field(default_factory=InitialConfig)
-    """``[initial]``."""
+    """``[initial]``. Default: every key at its default."""
     contact: ContactConfig = Field(default_factory=ContactConfig)
-    """``[contact]``."""
+    """``[contact]``. Default: every key at its default."""
     current: CurrentConfig = Field(default_factory=CurrentConfig)
-    """``[current]``."""
+    """``[current]``. Default: every key at its default."""
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
-    """``[noise]``."""
+    """``[noise]``. Default: every key at its default."""
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
-    """``[reference.force]``, ``[reference.path]``, ``[reference.orientation]``."""
+    """``[reference.force]``, ``[reference.path]``, ``[reference.orientation]``. Default: every key at
+    its default."""
     performance: PerformanceConfig = Field(default_factory=PerformanceConfig)
-    """``[performance]``."""
+    """``[performance]``. Default: every key at its default."""
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
-    """``[controller]``."""
+    """``[controller]``. Default: every key at its default."""
 
     @property
     def n_zeta(self) -> int:
@@ -195,7 +196,7 @@ class Scenario(BaseModel):
         # The errors at t = 0 must lie inside their envelopes (rho(0) = 1): eq. 11 needs xi(0)
         # inside (-M_lower, M_upper), or the transformed error of eq. 13 is undefined.
         env = self.performance.force
-        f_d0 = self.reference.force.initial_N()
+        f_d0 = self.reference.force.value_N  # f_d(0) for every force reference type
         e_f0 = self.initial.force_N - f_d0
         if not -env.M_lower < e_f0 < env.M_upper:
             problems.append((
