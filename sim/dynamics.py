@@ -34,7 +34,6 @@ from uvms.sim.spatial import (
     congruence_add,
     cross_force_add,
     cross_motion,
-    motion_transform,
     spatial_inertia,
     transform_inertia,
 )
@@ -227,7 +226,7 @@ def quat_to_rot(q, R):
 
 
 @njit(cache=True)
-def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p):
+def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p, scr):
     """Parent-to-child transforms (E_i, p_i) of every link, i = 1..n (index i in arrays).
 
     E[i] rotates parent coordinates into link i's; p[i] is link i's origin in its parent. The
@@ -239,7 +238,7 @@ def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p):
         th = qj[i] + off
         ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
         # R_{i-1,i} = Rz(th) Rx(al)
-        R = np.empty((3, 3))
+        R = scr[0:9].reshape((3, 3))
         R[0, 0] = ct
         R[0, 1] = -st * ca
         R[0, 2] = st * sa
@@ -249,14 +248,14 @@ def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p):
         R[2, 0] = 0.0
         R[2, 1] = sa
         R[2, 2] = ca
-        t = np.empty(3)
+        t = scr[9:12]
         t[0] = a * ct
         t[1] = a * st
         t[2] = d
         if i == 0:
             # through the fixed mount: R_B1 = R_B0 R_01, p_B1 = r_B0 + R_B0 p_01
-            R2 = np.empty((3, 3))
-            t2 = np.empty(3)
+            R2 = scr[12:21].reshape((3, 3))
+            t2 = scr[21:24]
             for r in range(3):
                 t2[r] = r_body_arm0[r]
                 for c in range(3):
@@ -274,7 +273,7 @@ def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p):
 
 
 @njit(cache=True)
-def forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc):
+def forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc, scr):
     """Kinematics of every body: world rotation/position, twist in its frame, and the
     velocity-product acceleration (Featherstone's c_i = v_i x S_i qd_i) propagated down the tree
     (the bias acceleration with zero joint/base acceleration)."""
@@ -284,12 +283,12 @@ def forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, c
     qj = x[7:7 + n]
     nu = x[7 + n:13 + n]
     qd = x[13 + n:13 + 2 * n]
-    joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p)
+    joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p, scr)
     for k in range(6):
         v[0, k] = nu[k]
         cacc[0, k] = 0.0
-    sq = np.empty(6)
-    tmp = np.empty(6)
+    sq = scr[24:30]
+    tmp = scr[30:36]
     for i in range(1, n + 1):
         apply_motion(E[i], p[i], v[i - 1], v[i])
         for k in range(6):
@@ -336,7 +335,7 @@ def contact_force(pw_tool, vw_tool, scalars, out_world):
 
 @njit(cache=True)
 def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull_damping,
-                link_geom, link_drag, scalars, f_ext, h_fluid):
+                link_geom, link_drag, scalars, f_ext, h_fluid, scr):
     """External wrench on body i about its origin (in its frame) and the fluid's inertial term.
 
     f_ext collects weight, buoyancy, Froude-Krylov, damping/drag. h_fluid returns the
@@ -346,9 +345,9 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
     rho = scalars[S_RHO]
     g = scalars[S_G]
     # gravity direction and fluid velocity/acceleration in body axes: R^T e_z, R^T v_c, R^T a_c
-    gb = np.empty(3)
-    vcb = np.empty(3)
-    acb = np.empty(3)
+    gb = scr[0:3]
+    vcb = scr[3:6]
+    acb = scr[6:9]
     for r in range(3):
         gb[r] = Rwi[2, r]
         vcb[r] = Rwi[0, r] * vc_w[0] + Rwi[1, r] * vc_w[1] + Rwi[2, r] * vc_w[2]
@@ -378,7 +377,7 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
         vr[k] = v_i[k] - vcb[k]
         vr[3 + k] = v_i[3 + k]
     w = v_i[3:6]
-    dfl = np.empty(6)
+    dfl = scr[9:15]
     dfl[0] = acb[0] - (w[1] * vcb[2] - w[2] * vcb[1])
     dfl[1] = acb[1] - (w[2] * vcb[0] - w[0] * vcb[2])
     dfl[2] = acb[2] - (w[0] * vcb[1] - w[1] * vcb[0])
@@ -430,30 +429,74 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
         f_ext[5] += c0 * F1 - c1 * F0 - km * q2
 
 
+SCRATCH = 160
+
+
+@njit(cache=True)
+def workspace_size(n_joints):
+    """Length of the scratch vector the kernels carve their temporaries from."""
+    nb = n_joints + 1
+    nd = 6 + n_joints
+    return nb * (9 + 3 + 9 + 3 + 6 + 6 + 6 + 36) + 3 * nd * nd + 6 * nd + SCRATCH
+
+
+@njit(cache=True)
+def _carve(work, nb, nd):
+    """Views of the workspace (no heap allocation on the hot path)."""
+    o = 0
+    E = work[o:o + nb * 9].reshape((nb, 3, 3))
+    o += nb * 9
+    p = work[o:o + nb * 3].reshape((nb, 3))
+    o += nb * 3
+    Rw = work[o:o + nb * 9].reshape((nb, 3, 3))
+    o += nb * 9
+    pw = work[o:o + nb * 3].reshape((nb, 3))
+    o += nb * 3
+    v = work[o:o + nb * 6].reshape((nb, 6))
+    o += nb * 6
+    cacc = work[o:o + nb * 6].reshape((nb, 6))
+    o += nb * 6
+    f = work[o:o + nb * 6].reshape((nb, 6))
+    o += nb * 6
+    Ic = work[o:o + nb * 36].reshape((nb, 6, 6))
+    o += nb * 36
+    M = work[o:o + nd * nd].reshape((nd, nd))
+    o += nd * nd
+    L = work[o:o + nd * nd].reshape((nd, nd))
+    o += nd * nd
+    o += nd * nd  # spare matrix (reserved)
+    h = work[o:o + nd]
+    o += nd
+    rhs = work[o:o + nd]
+    o += nd
+    acc = work[o:o + nd]
+    o += nd
+    y = work[o:o + nd]
+    o += 3 * nd
+    scr = work[o:o + SCRATCH]
+    return E, p, Rw, pw, v, cacc, f, Ic, M, L, h, rhs, acc, y, scr
+
+
 @njit(cache=True)
 def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hull_damping, dh,
                   r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag, joint_armature,
-                  scalars, M, h, contact):
+                  scalars, M, h, contact, work):
     """M(q) by CRBA and the bias h(q, zeta, t) by RNEA: M zeta_dot + h = tau.
 
-    ``contact`` receives [f_normal_N, tool force in world (3), tool position in world (3)].
+    ``contact`` receives [f_normal_N, tool force in world (3), tool position in world (3)];
+    ``work`` is a scratch vector of ``workspace_size(n)`` (its M and h views are not used).
     """
     n = dh.shape[0]
     nb = n + 1
-    E = np.zeros((nb, 3, 3))
-    p = np.zeros((nb, 3))
-    Rw = np.zeros((nb, 3, 3))
-    pw = np.zeros((nb, 3))
-    v = np.zeros((nb, 6))
-    cacc = np.zeros((nb, 6))
-    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
-    f = np.zeros((nb, 6))
-    f_ext = np.zeros(6)
-    hfl = np.zeros(12)
-    hrb = np.zeros(6)
+    E, p, Rw, pw, v, cacc, f, Ic, _M, _L, _h, _r, _a, _y, scr = _carve(work, nb, 6 + n)
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc, scr)
+    f_ext = scr[40:46]
+    hfl = scr[46:58]
+    hrb = scr[58:64]
+    bscr = scr[64:80]
     for i in range(nb):
         body_forces(i, n, Rw[i], v[i], vc_w, ac_w, I_added, mass, vol, r_cg, r_cb,
-                    hull_damping, link_geom, link_drag, scalars, f_ext, hfl)
+                    hull_damping, link_geom, link_drag, scalars, f_ext, hfl, bscr)
         It = I_total[i]
         IA = I_added[i]
         for r in range(6):
@@ -470,11 +513,11 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
     for k in range(7):
         contact[k] = 0.0
     if n > 0:
-        vw = np.zeros(3)
+        vw = scr[80:83]
+        fw = scr[83:86]
         Rl = Rw[n]
         for r in range(3):
             vw[r] = Rl[r, 0] * v[n, 0] + Rl[r, 1] * v[n, 1] + Rl[r, 2] * v[n, 2]
-        fw = np.zeros(3)
         fn = contact_force(pw[n], vw, scalars, fw)
         contact[0] = fn
         for r in range(3):
@@ -483,16 +526,18 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
             # tool force in link axes, applied at the link origin: moves to the right-hand side
             f[n, r] -= Rl[0, r] * fw[0] + Rl[1, r] * fw[1] + Rl[2, r] * fw[2]
     # backward pass: joint forces and composite inertias
-    Ic = I_total.copy()
-    X = np.zeros((6, 6))
+    for i in range(nb):
+        for r in range(6):
+            for c in range(6):
+                Ic[i, r, c] = I_total[i, r, c]
+    cscr = scr[90:150]
     for i in range(n, 0, -1):
         s = 0.0
         for k in range(6):
             s += joint_S[i - 1, k] * f[i, k]
         h[5 + i] = s
         apply_force_transpose(E[i], p[i], f[i], f[i - 1])
-        motion_transform(E[i], p[i], X)
-        congruence_add(X, Ic[i], Ic[i - 1])
+        congruence_add(E[i], p[i], Ic[i], Ic[i - 1], cscr)
     for k in range(6):
         h[k] = f[0, k]
     # CRBA
@@ -503,8 +548,8 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
     for r in range(6):
         for c in range(6):
             M[r, c] = Ic[0, r, c]
-    F = np.zeros(6)
-    Fp = np.zeros(6)
+    F = scr[0:6]
+    Fp = scr[6:12]
     for i in range(n, 0, -1):
         S = joint_S[i - 1]
         for r in range(6):
@@ -537,10 +582,9 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
 
 
 @njit(cache=True)
-def cholesky_solve(M, b, out):
-    """Solve M out = b for a symmetric positive-definite M (in-place Cholesky on a copy)."""
+def cholesky_solve(M, b, out, L, y):
+    """Solve M out = b for a symmetric positive-definite M (Cholesky factor into L, scratch y)."""
     n = M.shape[0]
-    L = np.zeros((n, n))
     for j in range(n):
         s = M[j, j]
         for k in range(j):
@@ -556,7 +600,6 @@ def cholesky_solve(M, b, out):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / L[j, j]
-    y = np.empty(n)
     for i in range(n):
         s = b[i]
         for k in range(i):
@@ -573,7 +616,7 @@ def cholesky_solve(M, b, out):
 def derivative(t, x, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass, vol, r_cg,
                r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag,
                joint_armature, joint_viscous, joint_tau_max, B_thr, thr_tc, scalars, xdot,
-               contact):
+               contact, work):
     """xdot = f(t, x, u): the plant's pure derivative.
 
     Inputs held over the step: thruster commands (N), joint torque commands (N m, saturated here
@@ -582,13 +625,11 @@ def derivative(t, x, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mas
     n = dh.shape[0]
     nt = B_thr.shape[1]
     ndof = 6 + n
-    M = np.empty((ndof, ndof))
-    h = np.empty(ndof)
+    _E, _p, Rw, _pw, _v, _c, _f, _I, M, L, h, rhs, acc, y, _s = _carve(work, n + 1, ndof)
     bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hull_damping, dh,
                   r_body_arm0, R_body_arm0, joint_S, link_geom, link_drag, joint_armature,
-                  scalars, M, h, contact)
+                  scalars, M, h, contact, work)
     thr = x[13 + 2 * n:13 + 2 * n + nt]
-    rhs = np.empty(ndof)
     for k in range(6):
         s = 0.0
         for j in range(nt):
@@ -598,11 +639,9 @@ def derivative(t, x, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mas
     for i in range(n):
         tj = min(max(tau_joint_cmd[i], -joint_tau_max[i]), joint_tau_max[i])
         rhs[6 + i] = tj - joint_viscous[i] * qd[i] - h[6 + i]
-    acc = np.empty(ndof)
-    cholesky_solve(M, rhs, acc)
-    # kinematics: p_dot = R v, q_dot = q (x) [0, w] / 2, joint angles
-    R = np.empty((3, 3))
-    quat_to_rot(x[3:7], R)
+    cholesky_solve(M, rhs, acc, L, y)
+    # kinematics: p_dot = R v (Rw[0] is R_world_body), q_dot = q (x) [0, w] / 2, joint angles
+    R = Rw[0]
     nu = x[7 + n:13 + n]
     for r in range(3):
         xdot[r] = R[r, 0] * nu[0] + R[r, 1] * nu[1] + R[r, 2] * nu[2]
@@ -631,7 +670,8 @@ def contact_state(x, dh, r_body_arm0, R_body_arm0, joint_S, scalars, contact):
     pw = np.zeros((nb, 3))
     v = np.zeros((nb, 6))
     cacc = np.zeros((nb, 6))
-    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc,
+                 np.zeros(SCRATCH))
     for k in range(7):
         contact[k] = 0.0
     if n == 0:
@@ -654,7 +694,8 @@ def body_poses(x, dh, r_body_arm0, R_body_arm0, joint_S, Rw, pw, v):
     E = np.zeros((nb, 3, 3))
     p = np.zeros((nb, 3))
     cacc = np.zeros((nb, 6))
-    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc)
+    forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, cacc,
+                 np.zeros(SCRATCH))
 
 
 def link_world_positions(arm, joints):

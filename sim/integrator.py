@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from uvms.sim.dynamics import contact_state, derivative
+from uvms.sim.dynamics import contact_state, derivative, workspace_size
 
 
 @njit(cache=True)
@@ -30,31 +30,32 @@ def rk4_steps(t, x, dt, n_steps, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, 
     k3 = np.empty(ns)
     k4 = np.empty(ns)
     xt = np.empty(ns)
+    work = np.zeros(workspace_size(dh.shape[0]))
     y = x.copy()
     for s in range(n_steps):
         ts = t + s * dt
         derivative(ts, y, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass, vol,
                    r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S, link_geom,
                    link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr, thr_tc,
-                   scalars, k1, contact)
+                   scalars, k1, contact, work)
         for i in range(ns):
             xt[i] = y[i] + 0.5 * dt * k1[i]
         derivative(ts + 0.5 * dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added,
                    mass, vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
                    link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
-                   thr_tc, scalars, k2, contact)
+                   thr_tc, scalars, k2, contact, work)
         for i in range(ns):
             xt[i] = y[i] + 0.5 * dt * k2[i]
         derivative(ts + 0.5 * dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added,
                    mass, vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
                    link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
-                   thr_tc, scalars, k3, contact)
+                   thr_tc, scalars, k3, contact, work)
         for i in range(ns):
             xt[i] = y[i] + dt * k3[i]
         derivative(ts + dt, xt, u_thr_cmd, tau_joint_cmd, vc_w, ac_w, I_total, I_added, mass,
                    vol, r_cg, r_cb, hull_damping, dh, r_body_arm0, R_body_arm0, joint_S,
                    link_geom, link_drag, joint_armature, joint_viscous, joint_tau_max, B_thr,
-                   thr_tc, scalars, k4, contact)
+                   thr_tc, scalars, k4, contact, work)
         for i in range(ns):
             y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         qn = np.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)

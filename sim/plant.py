@@ -21,6 +21,7 @@ from uvms.sim.dynamics import (
     body_poses,
     contact_state,
     quat_to_rot,
+    workspace_size,
 )
 from uvms.sim.integrator import rk4_steps
 from uvms.sim.sensors import TrueSignals
@@ -123,7 +124,8 @@ def mass_and_bias(model: PlantModel, x: np.ndarray, v_current_world=None, a_curr
     bias_and_mass(0.0, x, vc, ac, model.I_total, model.I_added, model.mass_kg, model.volume_m3,
                   model.r_cg_m, model.r_cb_m, model.hull_damping, model.dh, model.r_body_arm0_m,
                   model.R_body_arm0, model.joint_S, model.link_geom, model.link_drag,
-                  model.joint_armature, model.scalars, M, h, c)
+                  model.joint_armature, model.scalars, M, h, c,
+                  np.zeros(workspace_size(model.n_joints)))
     return M, h, c
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uvms.sim.current import CurrentParams
-from uvms.sim.dynamics import derivative
+from uvms.sim.dynamics import derivative, workspace_size
 from uvms.sim.params import ContactParams
 from uvms.sim.plant import body_frames, energy, mass_and_bias, rpy_to_quat
 from uvms.sim.presets import paper_auv, tank
@@ -43,7 +43,8 @@ def xdot_of(model, x, tau_j=None, u_thr=None, vc=np.zeros(3), ac=np.zeros(3)):
     c = np.zeros(7)
     tj = np.zeros(model.n_joints) if tau_j is None else np.asarray(tau_j, float)
     ut = np.zeros(model.n_thrusters) if u_thr is None else np.asarray(u_thr, float)
-    derivative(0.0, x, ut, tj, vc, ac, *model.arrays(), xd, c)
+    derivative(0.0, x, ut, tj, vc, ac, *model.arrays(), xd, c,
+               np.zeros(workspace_size(model.n_joints)))
     return xd
 
 
