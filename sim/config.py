@@ -184,7 +184,7 @@ RobotPreset = Literal["paper-auv", "tank"]
 ForceSensor = Literal["wrist", "loadcells"]
 CurrentModel = Literal["none", "constant", "sine", "gauss-markov"]
 
-DEFAULT_FORCE_SENSOR: dict[str, str] = {"paper-auv": "wrist", "tank": "wrist"}
+DEFAULT_FORCE_SENSOR: dict[str, str] = {"paper-auv": "wrist", "tank": "loadcells"}
 """The force sensor a preset has unless the scenario says otherwise."""
 
 
