@@ -76,6 +76,9 @@ class ScenarioError(Exception):
     def __str__(self) -> str:
         return "\n".join(f"{self.source}: {e}" for e in self.errors)
 
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable (process pools running sweeps)
+        return (type(self), (self.errors, self.source))
+
 
 # --------------------------------------------------------------------------------------------
 # The top-level model

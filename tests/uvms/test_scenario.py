@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 import re
 import typing
 from pathlib import Path
@@ -415,6 +416,14 @@ def test_scenario_error_str_lists_every_error_with_its_source():
     e = ScenarioError(["a.b: rule one", "c: rule two"], source="f.toml")
     assert str(e) == "f.toml: a.b: rule one\nf.toml: c: rule two"
     assert e.errors == ["a.b: rule one", "c: rule two"]
+    again = pickle.loads(pickle.dumps(e))  # sweeps run in process pools
+    assert (again.errors, again.source, str(again)) == (e.errors, e.source, str(e))
+
+
+def test_scenarios_pickle():
+    for name in builtin_names():
+        s = load_scenario(name)
+        assert pickle.loads(pickle.dumps(s)) == s
 
 
 # --------------------------------------------------------------------------------------------
