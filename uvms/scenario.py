@@ -60,8 +60,11 @@ __all__ = [
 ]
 
 ZETA_DIM: dict[str, int] = {"paper-auv": 10, "tank": 8}
-"""n = dim(zeta) = vehicle DoF + 4 joints: paper-auv 6 + 4 (section 4.1), tank 4 + 4 (section 4.2.1:
-surge, sway, heave, yaw). Arrays of per-DoF values (rho0, rho_inf, k_zeta) must have n items."""
+"""n = dim(zeta) as the controller sees it = controlled vehicle DoF + 4 joints: paper-auv 6 + 4
+(section 4.1), tank 4 + 4 (section 4.2.1: surge, sway, heave, yaw; roll and pitch are passive, though
+the plant simulates them). Arrays of per-DoF values (rho0, rho_inf, k_zeta) must have n items. Kept
+here, not imported from ``controller.kinematics.robot_description`` (which a test checks it against),
+so that loading a scenario does not import numba."""
 
 
 class ScenarioError(Exception):

@@ -129,6 +129,28 @@ def test_bench_without_the_bench_module_says_so_and_exits_1(kind, capsys):
     assert "uvms.bench" in err and "Traceback" not in err
 
 
+def _bench_has(name: str) -> bool:
+    if importlib.util.find_spec("uvms.bench") is None:
+        return False
+    import uvms.bench
+
+    return hasattr(uvms.bench, name)
+
+
+@pytest.mark.skipif(not _bench_has("bench_sim"), reason="uvms.bench.bench_sim not written yet")
+def test_bench_sim_runs_the_chosen_scenario_and_prints_json(capsys):
+    assert main(["bench", "sim", "--scenario", "tank", "--seconds", "0.05"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert isinstance(result, dict) and "tank" in json.dumps(result)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("uvms.bench") is None or _bench_has("bench_controller"),
+                    reason="needs uvms.bench without bench_controller")
+def test_bench_controller_without_its_function_says_so_and_exits_1(capsys):
+    assert main(["bench", "controller", "--steps", "10"]) == 1
+    assert "bench_controller" in capsys.readouterr().err
+
+
 def test_real_process_bad_file_exits_2_without_a_traceback(bad_file):
     assert UVMS.exists(), f"the console script is not installed at {UVMS}"
     proc = subprocess.run([str(UVMS), "scenario", "check", str(bad_file)], capture_output=True, text=True, timeout=60)

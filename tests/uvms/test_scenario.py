@@ -377,6 +377,14 @@ def test_per_dof_arrays_must_have_one_item_per_dof_of_the_robot(preset):
     assert all(f"expected an array of {n} numbers" in e for e in errs), errs
 
 
+def test_zeta_dim_matches_the_controllers_robot_description():
+    """The loader's n per preset is the controller's: controlled vehicle DoFs + joints."""
+    kinematics = pytest.importorskip("uvms.controller.kinematics")
+    for preset, n in ZETA_DIM.items():
+        arm, vehicle_dofs = kinematics.robot_description(preset)
+        assert len(vehicle_dofs) + arm.n_joints == n, preset
+
+
 def test_initial_errors_must_lie_inside_their_envelopes():
     err = one_error("[initial]\nforce_N = 5.0")  # f(0) - f_d = 1.0, not < M_upper = 1.0
     assert err.startswith("initial.force_N: the initial force error f(0) - f_d(0) = 5 - 4 = 1 N must lie strictly inside"), err
