@@ -58,7 +58,7 @@ class PlantModel:
     r_cg_m: np.ndarray  #: (nb,3) in the body's frame
     r_cb_m: np.ndarray  #: (nb,3)
     hull_damping: np.ndarray  #: (2,6) linear, quadratic
-    dh: np.ndarray  #: (n,4) d, theta_offset, a, alpha
+    dh: np.ndarray  #: (n,6) d, theta_offset, a, alpha, cos(alpha), sin(alpha)
     r_body_arm0_m: np.ndarray
     R_body_arm0: np.ndarray
     R_link_tool: np.ndarray
@@ -153,12 +153,13 @@ def build_model(params: PlantParams) -> PlantModel:
     vol[0] = veh.volume_m3
     r_cg[0] = veh.r_cg_m
     r_cb[0] = veh.r_cb_m
-    dh = np.zeros((n, 4))
+    dh = np.zeros((n, 6))
     joint_S = np.zeros((n, 6))
     link_geom = np.zeros((n, 8))
     link_drag = np.zeros((n, 2))
     for i, lk in enumerate(arm.links):
-        dh[i] = (lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad)
+        dh[i] = (lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad, np.cos(lk.alpha_rad),
+                 np.sin(lk.alpha_rad))
         centre, axis, length, r_prev = link_geometry(lk.d_m, lk.a_m, lk.alpha_rad)
         V = lk.volume_m3 if lk.volume_m3 is not None else np.pi * (0.5 * lk.diameter_m) ** 2 * length
         I_rb, I_a = cylinder_inertias(lk.mass_kg, lk.diameter_m, length, env.rho_water_kgpm3,
@@ -230,46 +231,39 @@ def joint_frames(qj, dh, r_body_arm0, R_body_arm0, E, p, scr):
     """Parent-to-child transforms (E_i, p_i) of every link, i = 1..n (index i in arrays).
 
     E[i] rotates parent coordinates into link i's; p[i] is link i's origin in its parent. The
-    parent of link 1 is the vehicle, through the fixed mount {0}.
+    parent of link 1 is the vehicle, through the fixed mount {0}: R_B1 = R_B0 R_01,
+    p_B1 = r_B0 + R_B0 p_01. (``scr`` is unused: kept for a uniform kernel signature.)
     """
     n = dh.shape[0]
     for i in range(n):
-        d, off, a, al = dh[i, 0], dh[i, 1], dh[i, 2], dh[i, 3]
+        d, off, a = dh[i, 0], dh[i, 1], dh[i, 2]
         th = qj[i] + off
-        ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
-        # R_{i-1,i} = Rz(th) Rx(al)
-        R = scr[0:9].reshape((3, 3))
-        R[0, 0] = ct
-        R[0, 1] = -st * ca
-        R[0, 2] = st * sa
-        R[1, 0] = st
-        R[1, 1] = ct * ca
-        R[1, 2] = -ct * sa
-        R[2, 0] = 0.0
-        R[2, 1] = sa
-        R[2, 2] = ca
-        t = scr[9:12]
-        t[0] = a * ct
-        t[1] = a * st
-        t[2] = d
+        ct, st, ca, sa = np.cos(th), np.sin(th), dh[i, 4], dh[i, 5]
+        # E = R_{i-1,i}^T with R_{i-1,i} = Rz(th) Rx(al); p = [a ct, a st, d]
+        E[i + 1, 0, 0] = ct
+        E[i + 1, 0, 1] = st
+        E[i + 1, 0, 2] = 0.0
+        E[i + 1, 1, 0] = -st * ca
+        E[i + 1, 1, 1] = ct * ca
+        E[i + 1, 1, 2] = sa
+        E[i + 1, 2, 0] = st * sa
+        E[i + 1, 2, 1] = -ct * sa
+        E[i + 1, 2, 2] = ca
+        p[i + 1, 0] = a * ct
+        p[i + 1, 1] = a * st
+        p[i + 1, 2] = d
         if i == 0:
-            # through the fixed mount: R_B1 = R_B0 R_01, p_B1 = r_B0 + R_B0 p_01
-            R2 = scr[12:21].reshape((3, 3))
-            t2 = scr[21:24]
-            for r in range(3):
-                t2[r] = r_body_arm0[r]
-                for c in range(3):
-                    t2[r] += R_body_arm0[r, c] * t[c]
-                    s = 0.0
-                    for k in range(3):
-                        s += R_body_arm0[r, k] * R[k, c]
-                    R2[r, c] = s
-            R = R2
-            t = t2
-        for r in range(3):
-            p[i + 1, r] = t[r]
+            # E_B1 = E_01 R_B0^T ; p_B1 = r_B0 + R_B0 p_01
+            e00, e01, e02 = E[1, 0, 0], E[1, 0, 1], E[1, 0, 2]
+            e10, e11, e12 = E[1, 1, 0], E[1, 1, 1], E[1, 1, 2]
+            e20, e21, e22 = E[1, 2, 0], E[1, 2, 1], E[1, 2, 2]
+            t0, t1, t2 = p[1, 0], p[1, 1], p[1, 2]
             for c in range(3):
-                E[i + 1, r, c] = R[c, r]
+                E[1, 0, c] = e00 * R_body_arm0[c, 0] + e01 * R_body_arm0[c, 1] + e02 * R_body_arm0[c, 2]
+                E[1, 1, c] = e10 * R_body_arm0[c, 0] + e11 * R_body_arm0[c, 1] + e12 * R_body_arm0[c, 2]
+                E[1, 2, c] = e20 * R_body_arm0[c, 0] + e21 * R_body_arm0[c, 1] + e22 * R_body_arm0[c, 2]
+                p[1, c] = (r_body_arm0[c] + R_body_arm0[c, 0] * t0 + R_body_arm0[c, 1] * t1
+                           + R_body_arm0[c, 2] * t2)
 
 
 @njit(cache=True)
@@ -530,14 +524,13 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
         for r in range(6):
             for c in range(6):
                 Ic[i, r, c] = I_total[i, r, c]
-    cscr = scr[90:150]
     for i in range(n, 0, -1):
         s = 0.0
         for k in range(6):
             s += joint_S[i - 1, k] * f[i, k]
         h[5 + i] = s
         apply_force_transpose(E[i], p[i], f[i], f[i - 1])
-        congruence_add(E[i], p[i], Ic[i], Ic[i - 1], cscr)
+        congruence_add(E[i], p[i], Ic[i], Ic[i - 1])
     for k in range(6):
         h[k] = f[0, k]
     # CRBA
@@ -701,7 +694,8 @@ def body_poses(x, dh, r_body_arm0, R_body_arm0, joint_S, Rw, pw, v):
 def link_world_positions(arm, joints):
     """Link centres in {B} (vehicle at the origin, level) and link lengths, for trimming."""
     n = arm.n_joints
-    dh = np.array([(lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad) for lk in arm.links])
+    dh = np.array([(lk.d_m, lk.theta_offset_rad, lk.a_m, lk.alpha_rad, np.cos(lk.alpha_rad),
+                    np.sin(lk.alpha_rad)) for lk in arm.links]).reshape((n, 6))
     x = np.zeros(13 + 2 * n)
     x[3] = 1.0
     x[7:7 + n] = joints

@@ -116,69 +116,72 @@ def cross_force_add(v, h, out):
 
 
 @njit(cache=True)
-def congruence_add(E, p, I, out, scr):
+def congruence_add(E, p, I, out):
     """out += X^T I X for the motion transform X of ``(E, p)``: a child-frame 6x6 inertia
     moved to its parent, by 3x3 blocks (about 8x fewer flops than two dense 6x6 products).
 
     With I = [[A, B], [B^T, C]] rotated into parent axes (A' = E^T A E, ...) and S = S(p):
     X^T I X = [[A', B' - A' S], [S A' + B'^T, (S B' + C') - (S A' + B'^T) S]].
+    (Measured: small local arrays beat reshaped scratch views here, 0.20 vs 0.36 us.)
     """
-    # scratch views (no heap allocation on the hot path): scr needs 54 entries
-    Ar = scr[0:9].reshape((3, 3))
-    Br = scr[9:18].reshape((3, 3))
-    Cr = scr[18:27].reshape((3, 3))
-    T = scr[27:36].reshape((3, 3))
-    # rotate the blocks: M' = E^T M E
-    for blk in range(3):
-        r0 = 0 if blk < 2 else 3
-        c0 = 0 if blk == 0 else 3
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += I[r0 + i, c0 + k] * E[k, j]
-                T[i, j] = acc
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += E[k, i] * T[k, j]
-                if blk == 0:
-                    Ar[i, j] = acc
-                elif blk == 1:
-                    Br[i, j] = acc
-                else:
-                    Cr[i, j] = acc
-    S = scr[36:45].reshape((3, 3))
-    S[0, 0] = 0.0
-    S[0, 1] = -p[2]
-    S[0, 2] = p[1]
-    S[1, 0] = p[2]
-    S[1, 1] = 0.0
-    S[1, 2] = -p[0]
-    S[2, 0] = -p[1]
-    S[2, 1] = p[0]
-    S[2, 2] = 0.0
-    # L = S A' + B'^T (lower-left block)
-    L = scr[45:54].reshape((3, 3))
+    Ar = np.empty((3, 3))
+    Br = np.empty((3, 3))
+    Cr = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            acc = Br[j, i]
+            a = 0.0
+            b = 0.0
+            c = 0.0
             for k in range(3):
-                acc += S[i, k] * Ar[k, j]
-            L[i, j] = acc
+                ek = E[k, i]
+                ta = 0.0
+                tb = 0.0
+                tc = 0.0
+                for m in range(3):
+                    em = E[m, j]
+                    ta += I[k, m] * em
+                    tb += I[k, 3 + m] * em
+                    tc += I[3 + k, 3 + m] * em
+                a += ek * ta
+                b += ek * tb
+                c += ek * tc
+            Ar[i, j] = a
+            Br[i, j] = b
+            Cr[i, j] = c
+    p0, p1, p2 = p[0], p[1], p[2]
+    # L = S A' + B'^T, with the rows of S(p): [0, -p2, p1], [p2, 0, -p0], [-p1, p0, 0]
+    L = np.empty((3, 3))
+    for j in range(3):
+        L[0, j] = Br[j, 0] - p2 * Ar[1, j] + p1 * Ar[2, j]
+        L[1, j] = Br[j, 1] + p2 * Ar[0, j] - p0 * Ar[2, j]
+        L[2, j] = Br[j, 2] - p1 * Ar[0, j] + p0 * Ar[1, j]
     for i in range(3):
+        # (A' S)[i, :], with the columns of S(p): [0, p2, -p1], [-p2, 0, p0], [p1, -p0, 0]
+        as0 = Ar[i, 1] * p2 - Ar[i, 2] * p1
+        as1 = -Ar[i, 0] * p2 + Ar[i, 2] * p0
+        as2 = Ar[i, 0] * p1 - Ar[i, 1] * p0
+        ls0 = L[i, 1] * p2 - L[i, 2] * p1
+        ls1 = -L[i, 0] * p2 + L[i, 2] * p0
+        ls2 = L[i, 0] * p1 - L[i, 1] * p0
+        out[i, 0] += Ar[i, 0]
+        out[i, 1] += Ar[i, 1]
+        out[i, 2] += Ar[i, 2]
+        out[i, 3] += Br[i, 0] - as0
+        out[i, 4] += Br[i, 1] - as1
+        out[i, 5] += Br[i, 2] - as2
+        out[3 + i, 0] += L[i, 0]
+        out[3 + i, 1] += L[i, 1]
+        out[3 + i, 2] += L[i, 2]
         for j in range(3):
-            ul = Ar[i, j]
-            ur = Br[i, j]
-            lr = Cr[i, j]
-            for k in range(3):
-                ur -= Ar[i, k] * S[k, j]
-                lr += S[i, k] * Br[k, j] - L[i, k] * S[k, j]
-            out[i, j] += ul
-            out[i, 3 + j] += ur
-            out[3 + i, j] += L[i, j]
-            out[3 + i, 3 + j] += lr
+            # (S B')[i, j]
+            if i == 0:
+                sb = -p2 * Br[1, j] + p1 * Br[2, j]
+            elif i == 1:
+                sb = p2 * Br[0, j] - p0 * Br[2, j]
+            else:
+                sb = -p1 * Br[0, j] + p0 * Br[1, j]
+            ls = ls0 if j == 0 else (ls1 if j == 1 else ls2)
+            out[3 + i, 3 + j] += sb + Cr[i, j] - ls
 
 
 def spatial_inertia(mass_kg: float, r_cg_m, inertia_cg_kgm2) -> np.ndarray:
