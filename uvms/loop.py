@@ -1,0 +1,209 @@
+"""The offline closed loop: ``run_closed_loop(plant, controller, scenario)``.
+
+One loop, composing the same pure step functions the bus nodes will wrap: at every control
+sample, sample the sensors, run the controller on the measurement and the reference, log the
+true errors (eq. 8, from the plant's truth, not the noisy measurement), then integrate the plant
+over the control period under that command. No bus, no I/O: the writers live in ``uvms.outputs``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from uvms.compose import PlantSetup
+from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose_body
+from uvms.controller.ppc import ControllerInput, PPCParams, ppc_init, ppc_step
+from uvms.controller.references import compile_reference
+from uvms.controller.transforms import orientation_error
+from uvms.rundata import CHANNELS, RunData, column_names
+from uvms.sim.current import current_world
+from uvms.sim.plant import body_frames, plant_step, quat_to_rpy, true_signals
+from uvms.sim.sensors import measure
+
+
+@dataclass(frozen=True)
+class ControllerSetup:
+    """A controller as the loop sees it: init(inp, ref) -> state; step(state, inp, ref) ->
+    (tau (6 + n_joints,), telemetry, state). ``params`` carries the envelope constants."""
+
+    mode: str
+    params: PPCParams
+    init: Callable
+    step: Callable
+    vehicle_dofs: tuple[int, ...]
+
+
+def ppc_controller(params: PPCParams) -> ControllerSetup:
+    return ControllerSetup(mode=params.mode, params=params,
+                           init=lambda inp, ref: ppc_init(params, inp, ref),
+                           step=lambda st, inp, ref: ppc_step(params, st, inp, ref),
+                           vehicle_dofs=tuple(params.vehicle_dofs))
+
+
+def vehicle_wrench_limits(model) -> np.ndarray:
+    """Per body DoF, the largest pure wrench the thrusters can produce on their own (the
+    unweighted pseudo-inverse scaled to the first thruster limit): a conservative tau_max."""
+    Bp = np.linalg.pinv(model.B_thr)
+    lim = np.minimum(np.abs(model.thr_min_N), np.abs(model.thr_max_N))
+    out = np.empty(6)
+    for k in range(6):
+        col = np.abs(Bp[:, k])
+        out[k] = np.min(lim[col > 1e-12] / col[col > 1e-12]) if np.any(col > 1e-12) else 0.0
+    return out
+
+
+def controller_tau_max(model, vehicle_dofs) -> np.ndarray:
+    return np.concatenate([vehicle_wrench_limits(model)[list(vehicle_dofs)], model.joint_tau_max])
+
+
+def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
+                    rng: np.random.Generator, progress: Callable | None = None,
+                    snapshot_hz: float = 50.0, stop_on_breach: bool = False) -> RunData:
+    """Run ``scenario.duration_s`` of closed loop; returns every logged sample.
+
+    ``progress(t_s, n_breaches, wall_s)`` is called about every 2,000 samples.
+    """
+    model = plant.model
+    n_j = model.n_joints
+    vd = controller.vehicle_dofs
+    n_zeta = len(vd) + n_j
+    period = plant.control_period_s
+    n_samples = int(round(scenario.duration_s / period)) + 1
+    names = column_names(n_zeta, n_j, model.n_thrusters)
+    data = np.full((n_samples, len(names)), np.nan)
+    col = {c: i for i, c in enumerate(names)}
+    ref_fn = compile_reference(scenario.reference)
+    prm = controller.params
+    Ml = np.asarray(prm.M_lower)
+    Mu = np.asarray(prm.M_upper)
+    kin, _ = robot_description(scenario.robot.preset)
+    snap_every = max(1, int(round(1.0 / (snapshot_hz * period))))
+    snaps_t, snaps_frames, snaps_q, snaps_thr = [], [], [], []
+    events = []
+    st = plant.state0
+    sst = plant.sensor_state0
+    cst = None
+    n_breach = 0
+    wall0 = time.perf_counter()
+    i_e = col["e_f"]
+    i_rho = col["rho_f"]
+    i_lo = col["lo_f"]
+    i_hi = col["hi_f"]
+    i_xi = col["xi_f"]
+    i_ez = col["e_zeta_1"]
+    i_rz = col["rho_zeta_1"]
+    i_tau = col["tau_1"]
+    i_thr = col["u_thr_1_N"]
+    i_q = col["q_1_rad"]
+    tau_plant = np.zeros(6 + n_j)
+    last = -1
+    for k in range(n_samples):
+        t = st.t_s
+        true = true_signals(model, st)
+        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, period, rng)
+        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle,
+                              meas.nu_body, meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        ref = ref_fn(t)
+        if cst is None:
+            cst = controller.init(inp, ref)
+        tau, tel, cst = controller.step(cst, inp, ref)
+        row = data[k]
+        # true level-I errors (eq. 8) from the plant's state
+        x = st.x
+        p_tool = st.contact[4:7]
+        R_wb = quat_to_rot(x[3:7])
+        _, R_bt = tool_pose_body(kin, x[7:7 + n_j])
+        e_o = orientation_error(R_wb @ R_bt, ref.R_world_desired)
+        f_true = float(st.contact[0])
+        row[col["t_s"]] = t
+        row[col["f_N"]] = f_true
+        row[col["f_meas_N"]] = meas.f_meas_N
+        row[col["f_filt_N"]] = tel.f_filt_N
+        row[col["f_d_N"]] = ref.f_d_N
+        row[col["x_e_m"]] = p_tool[0]
+        row[col["y_e_m"]] = p_tool[1]
+        row[col["z_e_m"]] = p_tool[2]
+        row[col["y_d_m"]] = ref.p_d_m[0]
+        row[col["z_d_m"]] = ref.p_d_m[1]
+        row[i_e] = f_true - ref.f_d_N
+        row[i_e + 1] = p_tool[1] - ref.p_d_m[0]
+        row[i_e + 2] = p_tool[2] - ref.p_d_m[1]
+        row[i_e + 3:i_e + 6] = e_o
+        row[i_rho:i_rho + 6] = tel.rho
+        row[i_lo:i_lo + 6] = -Ml * tel.rho
+        row[i_hi:i_hi + 6] = Mu * tel.rho
+        row[i_xi:i_xi + 6] = tel.xi
+        row[i_ez:i_ez + n_zeta] = tel.e_zeta
+        row[i_rz:i_rz + n_zeta] = tel.rho_zeta
+        tau_plant[:] = tau
+        row[i_tau:i_tau + len(vd)] = tau[list(vd)]
+        row[i_tau + len(vd):i_tau + n_zeta] = tau[6:]
+        row[i_thr:i_thr + model.n_thrusters] = x[13 + 2 * n_j:]
+        row[col["x_v_m"]:col["x_v_m"] + 3] = x[0:3]
+        row[col["roll_rad"]:col["roll_rad"] + 3] = quat_to_rpy(x[3:7])
+        row[i_q:i_q + n_j] = x[7:7 + n_j]
+        vc, _ = current_world(t, plant.current, st.current)
+        row[col["v_cx_mps"]:col["v_cx_mps"] + 3] = vc
+        row[col["breach"]] = 1.0 if tel.breach else 0.0
+        row[col["mode"]] = 0.0 if tel.mode == "tracking" else 1.0
+        if tel.new_breach:
+            n_breach += 1
+            events.append({"t_s": float(tel.breach_t_s), "kind": "breach",
+                           "text": f"breach on {tel.breach_channel} (value {tel.breach_value:.4g}) "
+                                   f"at t = {tel.breach_t_s:.3f} s: {prm.breach_action}"})
+        if k % snap_every == 0:
+            Rw, pw, _ = body_frames(model, x)
+            snaps_t.append(t)
+            snaps_frames.append(np.vstack([pw, p_tool[None, :]]))
+            snaps_q.append(x[3:7].copy())
+            snaps_thr.append(x[13 + 2 * n_j:].copy())
+        last = k
+        if progress is not None and k % 2000 == 0:
+            progress(t, n_breach, time.perf_counter() - wall0)
+        if stop_on_breach and tel.breach:
+            break
+        if k < n_samples - 1:
+            st = plant_step(model, st, tau_plant, plant.step, plant.current, rng)
+    data = data[:last + 1]
+    wall = time.perf_counter() - wall0
+    thr = model.params.thrusters
+    geometry = {
+        "hull_m": (model.params.vehicle.length_m, model.params.vehicle.width_m,
+                   model.params.vehicle.height_m),
+        "panel_x_m": float(model.params.contact.panel_x_m),
+        "panel_size_m": (1.0, 1.0),
+        "thruster_positions_body_m": np.asarray(thr.positions_body_m),
+        "thruster_directions_body": np.asarray(thr.directions_body),
+        "thrust_max_N": np.asarray(thr.thrust_max_N),
+        "link_diameter_m": float(model.params.arm.links[0].diameter_m) if n_j else 0.0,
+    }
+    envelope = {"M_lower": Ml.tolist(), "M_upper": Mu.tolist(),
+                "force_min_N": scenario.performance.force_min_N,
+                "force_max_N": scenario.performance.force_max_N}
+    meta = {"scenario": scenario.name, "mode": controller.mode, "control_period_s": period,
+            "wall_time_s": wall, "sim_time_s": float(data[-1, col["t_s"]]) if len(data) else 0.0,
+            "vehicle_dofs": list(vd), "n_zeta": n_zeta}
+    return RunData(columns={c: data[:, i].copy() for c, i in col.items()},
+                   snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
+                   snapshot_quat=np.asarray(snaps_q), snapshot_thrust_N=np.asarray(snaps_thr),
+                   geometry=geometry, envelope=envelope, events=events, meta=meta)
+
+
+def envelope_violations(run: RunData) -> list[dict]:
+    """The eq. 11 inequalities on logged true errors: every sample where some e_i is not
+    strictly inside (lo_i, hi_i); returns the first violation per channel."""
+    out = []
+    for c in CHANNELS:
+        e = run.columns[f"e_{c}"]
+        lo = run.columns[f"lo_{c}"]
+        hi = run.columns[f"hi_{c}"]
+        bad = ~((e > lo) & (e < hi))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            out.append({"channel": c, "t_s": float(run.columns["t_s"][i]), "e": float(e[i]),
+                        "lo": float(lo[i]), "hi": float(hi[i])})
+    return sorted(out, key=lambda d: d["t_s"])
