@@ -172,12 +172,138 @@ def _add_bench(sub: Any) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# uvms run / design / report
+# --------------------------------------------------------------------------------------------
+
+
+def _parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--set key.path=VALUE`` (VALUE as a TOML value: 900, 1.5, "sine", [0.1, 0.2])."""
+    import tomllib
+
+    from uvms.scenario import ScenarioError
+
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError([f"--set {item!r}: expected KEY=VALUE, e.g. contact.stiffness=900"], "--set")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = value.strip()  # a bare word: a string
+    return out
+
+
+def _scenario_with_sets(args: argparse.Namespace) -> Any:
+    from uvms.scenario import with_overrides
+
+    s = _load(args.scenario)
+    sets = _parse_sets(getattr(args, "set", None))
+    if getattr(args, "duration", None) is not None:
+        sets["duration_s"] = args.duration
+    return with_overrides(s, sets) if sets else s
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from uvms.runner import DesignRefused, execute_run
+
+    s = _scenario_with_sets(args)
+    out = Path(args.out)
+    try:
+        status, summary = execute_run(s, out, recording=not args.no_recording,
+                                      report_figures=args.report, stop_on_breach=args.stop_on_breach)
+    except DesignRefused as exc:
+        _err(f"uvms run: {exc}")
+        _err("Change the [performance] envelopes or the initial state; `uvms design` shows every check.")
+        return EXIT_BAD_INPUT
+    fb = summary["first_breach"]
+    lo, hi = summary["force_range_N"]
+    verdict = "held its envelopes" if summary["ok"] else (
+        f"BREACH on {fb['channel']} at t = {fb['t_s']:.3f} s" if fb else "left an envelope (see summary.json)")
+    print(f"{s.name} [{summary['mode']}]: {verdict}; f in [{lo:.3f}, {hi:.3f}] N; "
+          f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s "
+          f"({summary['real_time_factor']:.1f}x); outputs in {out}/")
+    return status
+
+
+def _add_run(sub: Any) -> None:
+    p = sub.add_parser("run", help="run a scenario offline and write its outputs",
+                       description="Run a scenario in closed loop (no bus) and write timeseries.csv, summary.json, "
+                                   "scenario.toml and run.rrd into --out. Exit 0 when the envelopes held, 1 on a "
+                                   "breach, 2 for bad input.")
+    p.add_argument("--scenario", required=True, metavar="FILE|NAME", help="a built-in name (uvms scenarios) or a TOML file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="override duration_s")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key, e.g. contact.stiffness=900 (repeatable)")
+    p.add_argument("--no-recording", action="store_true", help="skip run.rrd")
+    p.add_argument("--report", action="store_true", help="also draw the paper's figures 4-7 (as uvms report)")
+    p.add_argument("--stop-on-breach", action="store_true", help="stop at the first breach instead of running on in the safe behaviour")
+    p.set_defaults(handler=_cmd_run)
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from uvms.runner import build_controller, design_report
+    from uvms.compose import plant_from_scenario
+    import numpy as np
+
+    s = _scenario_with_sets(args)
+    plant = plant_from_scenario(s, np.random.default_rng(s.seed))
+    ctrl = build_controller(s, plant)
+    rep = design_report(s, plant, ctrl.params)
+    p = ctrl.params
+    print(f"{s.summary()}")
+    print(f"gains: k = {np.array2string(np.asarray(p.k), precision=4)}")
+    print(f"       K_zeta = {np.array2string(np.asarray(p.K_zeta), precision=4)}")
+    print(f"velocity envelopes: rho_zeta0 = {np.array2string(np.asarray(p.rho_zeta0), precision=4)}")
+    print(f"                    rho_zeta_inf = {np.array2string(np.asarray(p.rho_zeta_inf), precision=4)}")
+    print(rep)
+    if not rep.ok:
+        _err("infeasible: " + "; ".join(f"{c.name} ({c.channel}): {c.detail}" for c in rep.violations))
+        return EXIT_BAD_INPUT
+    return EXIT_OK
+
+
+def _add_design(sub: Any) -> None:
+    p = sub.add_parser("design", help="check a scenario's feasibility (section 3) and show the designed gains",
+                       description="The design assistant (the paper's Level I-a): every feasibility condition of "
+                                   "section 3 and the sampled-data gains. Exit 2 when a condition fails.")
+    p.add_argument("scenario", metavar="FILE|NAME")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (repeatable)")
+    p.set_defaults(handler=_cmd_design, duration=None)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from uvms.report import main_report
+
+    d = Path(args.run_dir)
+    if not (d / "timeseries.csv").is_file():
+        _err(f"uvms report: {d}/timeseries.csv not found; give a directory written by `uvms run --out DIR`")
+        return EXIT_BAD_INPUT
+    for path in main_report(d):
+        print(path)
+    return EXIT_OK
+
+
+def _add_report(sub: Any) -> None:
+    p = sub.add_parser("report", help="draw the paper's figures 4-7 from a run directory (PNG)")
+    p.add_argument("run_dir", metavar="DIR")
+    p.set_defaults(handler=_cmd_report)
+
+
+# --------------------------------------------------------------------------------------------
 # The parser
 # --------------------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Register] = {
     "scenarios": _add_scenarios,
     "scenario": _add_scenario,
+    "run": _add_run,
+    "design": _add_design,
+    "report": _add_report,
     "bench": _add_bench,
 }
 """Subcommand name -> the function that registers it. Add ``run``, ``design``, ``report``, ``up`` here."""

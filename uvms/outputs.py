@@ -1,0 +1,75 @@
+"""A run's files (DESIGN section 4): timeseries.csv, summary.json, scenario.toml, run.rrd.
+
+``summarise`` turns a :class:`RunData` into the summary dict; ``write_run`` writes everything
+into a directory. Writers only read the run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from uvms.loop import envelope_violations
+from uvms.rundata import CHANNELS, RunData
+
+
+def summarise(run: RunData, completed: bool = True) -> dict:
+    """The summary of a run: did it hold its envelopes, and the figures people ask first."""
+    C = run.columns
+    f = C["f_N"]
+    breach = next((e for e in run.events if e["kind"] == "breach"), None)
+    first_breach = None
+    if breach is not None:
+        first_breach = {"t_s": breach["t_s"], "channel": breach["text"].split()[2],
+                        "text": breach["text"]}
+    viol = envelope_violations(run)
+    fmin = run.envelope["force_min_N"]
+    contact_lost = bool(np.any(f <= 0.0))
+    n_zeta = run.meta["n_zeta"]
+    wall = float(run.meta.get("wall_time_s", 0.0))
+    sim = float(run.meta.get("sim_time_s", 0.0))
+    ok = completed and first_breach is None and not viol and not contact_lost
+    return {
+        "ok": bool(ok),
+        "scenario": run.meta["scenario"],
+        "mode": run.meta["mode"],
+        "completed": bool(completed),
+        "force_range_N": [float(np.min(f)), float(np.max(f))],
+        "force_min_N": fmin,
+        "force_max_N": run.envelope["force_max_N"],
+        "force_inside_bounds": bool(np.all((f > fmin) & (f < run.envelope["force_max_N"]))),
+        "first_breach": first_breach,
+        "envelope_violations": viol,
+        "contact_lost": contact_lost,
+        "rms_error": {c: float(np.sqrt(np.mean(C[f"e_{c}"] ** 2))) for c in CHANNELS},
+        "max_abs_tau": [float(np.max(np.abs(C[f"tau_{i + 1}"]))) for i in range(n_zeta)],
+        "n_samples": run.n_samples,
+        "sim_time_s": sim,
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": round(sim / wall, 2) if wall > 0 else math.inf,
+        "events": run.events,
+    }
+
+
+def write_csv(run: RunData, path: Path) -> None:
+    names = list(run.columns)
+    data = np.column_stack([run.columns[c] for c in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+
+
+def write_run(run: RunData, scenario_toml: str, out_dir: Path, completed: bool = True,
+              recording: bool = True) -> dict:
+    """Write every output of a run into ``out_dir``; returns the summary."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(run, out_dir / "timeseries.csv")
+    summary = summarise(run, completed)
+    (out_dir / "scenario.toml").write_text(scenario_toml)
+    if recording:
+        from uvms.record import write_recording
+
+        write_recording(run, out_dir / "run.rrd")
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

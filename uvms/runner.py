@@ -1,0 +1,134 @@
+"""``uvms run``: a scenario end to end: design checks, closed loop, outputs, exit status.
+
+Exit status (DESIGN section 4): 0 the run completed and held its envelopes, 1 it completed (or
+stopped) with a breach, 2 bad input (an infeasible design included): nothing written but the
+error.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from uvms.compose import PlantSetup, plant_from_scenario
+from uvms.controller.design import check_feasibility, ppc_params_from_settings
+from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose_body
+from uvms.controller.references import compile_reference
+from uvms.controller.transforms import orientation_error
+from uvms.loop import ControllerSetup, controller_tau_max, ppc_controller, run_closed_loop
+
+
+class DesignRefused(Exception):
+    """The design assistant found a violated condition of section 3: do not run."""
+
+    def __init__(self, report):
+        self.report = report
+        lines = [f"{c.name} ({c.channel}): {c.detail}" for c in report.violations]
+        super().__init__("the scenario is infeasible:\n  " + "\n  ".join(lines))
+
+
+@dataclass(frozen=True)
+class Prepared:
+    scenario: object
+    plant: PlantSetup
+    controller: ControllerSetup
+    report: object
+    rng: np.random.Generator
+
+
+def initial_errors(scenario, plant: PlantSetup) -> np.ndarray:
+    """The true e(0) of eq. 8 at the scenario's initial state."""
+    kin, _ = robot_description(scenario.robot.preset)
+    ref = compile_reference(scenario.reference)(0.0)
+    x = plant.state0.x
+    n = plant.model.n_joints
+    _, R_bt = tool_pose_body(kin, x[7:7 + n])
+    e_o = orientation_error(quat_to_rot(x[3:7]) @ R_bt, ref.R_world_desired)
+    p = plant.state0.contact[4:7]
+    return np.r_[plant.state0.contact[0] - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1],
+                 e_o]
+
+
+def design_report(scenario, plant: PlantSetup, params):
+    ref_fn = compile_reference(scenario.reference)
+    perf = scenario.performance
+    return check_feasibility(
+        M_lower=params.M_lower, M_upper=params.M_upper, rho_inf=params.rho_inf,
+        decay=params.decay, e0=initial_errors(scenario, plant), force_min_N=perf.force_min_N,
+        force_max_N=perf.force_max_N, f_d=lambda t: ref_fn(t).f_d_N,
+        duration_s=scenario.duration_s, dt_s=scenario.timing.control_period_s,
+        noise_relative_std=scenario.noise.relative_std,
+        force_filter_hz=params.force_filter_hz)
+
+
+def build_controller(scenario, plant: PlantSetup) -> ControllerSetup:
+    kin, vd = robot_description(scenario.robot.preset)
+    tau_max = controller_tau_max(plant.model, vd)
+    mode = scenario.controller.mode
+    if mode in ("paper", "hardened"):
+        params, _ = ppc_params_from_settings(scenario.controller_settings(), tau_max, kin=kin,
+                                             vehicle_dofs=vd)
+        return ppc_controller(params)
+    from uvms.baselines_setup import baseline_controller  # noqa: PLC0415 (only when asked)
+
+    return baseline_controller(scenario, kin, vd, tau_max)
+
+
+def prepare(scenario) -> Prepared:
+    rng = np.random.default_rng(scenario.seed)
+    plant = plant_from_scenario(scenario, rng)
+    ctrl = build_controller(scenario, plant)
+    report = design_report(scenario, plant, ctrl.params)
+    if not report.ok:
+        raise DesignRefused(report)
+    return Prepared(scenario, plant, ctrl, report, rng)
+
+
+class Progress:
+    """On a terminal: one refreshed line (simulated time, real-time factor, breaches)."""
+
+    def __init__(self, duration_s: float, stream=sys.stderr):
+        self.duration = duration_s
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.last = 0.0
+
+    def __call__(self, t_s: float, n_breaches: int, wall_s: float) -> None:
+        if not self.tty or time.perf_counter() - self.last < 0.5:
+            return
+        self.last = time.perf_counter()
+        rtf = t_s / wall_s if wall_s > 0 else 0.0
+        pct = 100.0 * t_s / self.duration if self.duration > 0 else 100.0
+        self.stream.write(f"\r  t = {t_s:7.2f} / {self.duration:g} s ({pct:5.1f} %)  "
+                          f"{rtf:5.1f}x real time  breaches: {n_breaches}   ")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            self.stream.write("\r" + " " * 78 + "\r")
+            self.stream.flush()
+
+
+def execute_run(scenario, out_dir: Path, recording: bool = True, report_figures: bool = False,
+                stop_on_breach: bool = False) -> tuple[int, dict]:
+    """Run a scenario and write its outputs; returns (exit status, summary)."""
+    from uvms.outputs import write_run
+    from uvms.scenario import dump_scenario
+
+    prep = prepare(scenario)
+    progress = Progress(scenario.duration_s)
+    run = run_closed_loop(prep.plant, prep.controller, scenario, prep.rng, progress=progress,
+                          stop_on_breach=stop_on_breach)
+    progress.done()
+    run.meta["design_warnings"] = [f"{c.name} ({c.channel}): {c.detail}"
+                                   for c in prep.report.warnings]
+    summary = write_run(run, dump_scenario(scenario), out_dir, recording=recording)
+    if report_figures:
+        from uvms.report import main_report
+
+        main_report(out_dir)
+    return (0 if summary["ok"] else 1), summary
