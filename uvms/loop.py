@@ -15,13 +15,12 @@ from typing import Callable
 import numpy as np
 
 from uvms.compose import PlantSetup
-from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose_body
+from uvms.controller.kinematics import robot_description, tool_pose_body
 from uvms.controller.ppc import ControllerInput, PPCParams, ppc_init, ppc_step
 from uvms.controller.references import compile_reference
-from uvms.controller.transforms import orientation_error
 from uvms.rundata import CHANNELS, RunData, column_names
 from uvms.sim.current import current_world
-from uvms.sim.plant import body_frames, plant_step, quat_to_rpy, true_signals
+from uvms.sim.plant import body_frames, plant_step, true_signals
 from uvms.sim.sensors import measure
 
 
@@ -100,6 +99,9 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
     i_thr = col["u_thr_1_N"]
     i_q = col["q_1_rad"]
     tau_plant = np.zeros(6 + n_j)
+    vd_idx = list(vd)
+    X = np.zeros((n_samples, model.n_state))
+    Rd = np.zeros((n_samples, 3, 3))
     last = -1
     for k in range(n_samples):
         t = st.t_s
@@ -112,12 +114,12 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
             cst = controller.init(inp, ref)
         tau, tel, cst = controller.step(cst, inp, ref)
         row = data[k]
-        # true level-I errors (eq. 8) from the plant's state
+        # raw truth now, the derived columns (eq. 8 orientation error, Euler angles) after the
+        # loop in one vectorised pass: the hot path stays lean
         x = st.x
+        X[k] = x
+        Rd[k] = ref.R_world_desired
         p_tool = st.contact[4:7]
-        R_wb = quat_to_rot(x[3:7])
-        _, R_bt = tool_pose_body(kin, x[7:7 + n_j])
-        e_o = orientation_error(R_wb @ R_bt, ref.R_world_desired)
         f_true = float(st.contact[0])
         row[col["t_s"]] = t
         row[col["f_N"]] = f_true
@@ -132,7 +134,6 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
         row[i_e] = f_true - ref.f_d_N
         row[i_e + 1] = p_tool[1] - ref.p_d_m[0]
         row[i_e + 2] = p_tool[2] - ref.p_d_m[1]
-        row[i_e + 3:i_e + 6] = e_o
         row[i_rho:i_rho + 6] = tel.rho
         row[i_lo:i_lo + 6] = -Ml * tel.rho
         row[i_hi:i_hi + 6] = Mu * tel.rho
@@ -140,11 +141,10 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
         row[i_ez:i_ez + n_zeta] = tel.e_zeta
         row[i_rz:i_rz + n_zeta] = tel.rho_zeta
         tau_plant[:] = tau
-        row[i_tau:i_tau + len(vd)] = tau[list(vd)]
+        row[i_tau:i_tau + len(vd)] = tau[vd_idx]
         row[i_tau + len(vd):i_tau + n_zeta] = tau[6:]
         row[i_thr:i_thr + model.n_thrusters] = x[13 + 2 * n_j:]
         row[col["x_v_m"]:col["x_v_m"] + 3] = x[0:3]
-        row[col["roll_rad"]:col["roll_rad"] + 3] = quat_to_rpy(x[3:7])
         row[i_q:i_q + n_j] = x[7:7 + n_j]
         vc, _ = current_world(t, plant.current, st.current)
         row[col["v_cx_mps"]:col["v_cx_mps"] + 3] = vc
@@ -169,6 +169,7 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
         if k < n_samples - 1:
             st = plant_step(model, st, tau_plant, plant.step, plant.current, rng)
     data = data[:last + 1]
+    _derived_columns(data, col, X[:last + 1], Rd[:last + 1], kin, n_j)
     wall = time.perf_counter() - wall0
     thr = model.params.thrusters
     geometry = {
@@ -191,6 +192,30 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
                    snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
                    snapshot_quat=np.asarray(snaps_q), snapshot_thrust_N=np.asarray(snaps_thr),
                    geometry=geometry, envelope=envelope, events=events, meta=meta)
+
+
+def _derived_columns(data, col, X, Rd, kin, n_j) -> None:
+    """Fill e_o1..3 (eq. 8c, true tool attitude against R_d) and roll/pitch/yaw, all samples."""
+    q = X[:, 3:7]
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    R_wb = np.empty((len(X), 3, 3))
+    R_wb[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R_wb[:, 0, 1] = 2 * (x * y - z * w)
+    R_wb[:, 0, 2] = 2 * (x * z + y * w)
+    R_wb[:, 1, 0] = 2 * (x * y + z * w)
+    R_wb[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R_wb[:, 1, 2] = 2 * (y * z - x * w)
+    R_wb[:, 2, 0] = 2 * (x * z - y * w)
+    R_wb[:, 2, 1] = 2 * (y * z + x * w)
+    R_wb[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    R_bt = np.array([tool_pose_body(kin, X[k, 7:7 + n_j])[1] for k in range(len(X))])
+    R_e = R_wb @ R_bt
+    # eq. 8c: e_o = (n_e x n_d + o_e x o_d + a_e x a_d) / 2, columns of R_e and R_d
+    e_o = 0.5 * sum(np.cross(R_e[:, :, j], Rd[:, :, j]) for j in range(3))
+    data[:, col["e_o1"]:col["e_o1"] + 3] = e_o
+    data[:, col["roll_rad"]] = np.arctan2(R_wb[:, 2, 1], R_wb[:, 2, 2])
+    data[:, col["pitch_rad"]] = -np.arcsin(np.clip(R_wb[:, 2, 0], -1.0, 1.0))
+    data[:, col["yaw_rad"]] = np.arctan2(R_wb[:, 1, 0], R_wb[:, 0, 0])
 
 
 def envelope_violations(run: RunData) -> list[dict]:
