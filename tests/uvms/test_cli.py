@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -121,34 +120,11 @@ def test_bench_with_a_bad_scenario_exits_2_before_benchmarking(bad_file, capsys)
     assert "contact.exponent" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(importlib.util.find_spec("uvms.bench") is not None, reason="uvms.bench exists; its own tests run it")
-@pytest.mark.parametrize("kind", ["sim", "controller"])
-def test_bench_without_the_bench_module_says_so_and_exits_1(kind, capsys):
-    assert main(["bench", kind]) == 1
-    err = capsys.readouterr().err
-    assert "uvms.bench" in err and "Traceback" not in err
-
-
-def _bench_has(name: str) -> bool:
-    if importlib.util.find_spec("uvms.bench") is None:
-        return False
-    import uvms.bench
-
-    return hasattr(uvms.bench, name)
-
-
-@pytest.mark.skipif(not _bench_has("bench_sim"), reason="uvms.bench.bench_sim not written yet")
 def test_bench_sim_runs_the_chosen_scenario_and_prints_json(capsys):
     assert main(["bench", "sim", "--scenario", "tank", "--seconds", "0.05"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert isinstance(result, dict) and "tank" in json.dumps(result)
-
-
-@pytest.mark.skipif(importlib.util.find_spec("uvms.bench") is None or _bench_has("bench_controller"),
-                    reason="needs uvms.bench without bench_controller")
-def test_bench_controller_without_its_function_says_so_and_exits_1(capsys):
-    assert main(["bench", "controller", "--steps", "10"]) == 1
-    assert "bench_controller" in capsys.readouterr().err
+    assert result["scenario"] == "tank" and result["kernel"]["real_time_factor"] > 0
+    assert result["n_dof"] == 10 and result["physics_step_s"] == 0.001
 
 
 def test_real_process_bad_file_exits_2_without_a_traceback(bad_file):
