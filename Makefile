@@ -16,6 +16,7 @@ install: $(STAMP)
 
 run: $(STAMP)
 	$(VENV)/bin/uvms bench sim
+	$(VENV)/bin/uvms run --scenario paper-sim --out runs/paper-sim --report
 
 test: $(STAMP)
 	$(PY) -m pytest -q
