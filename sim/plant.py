@@ -182,12 +182,18 @@ class StepConfig:
     thruster_weights: np.ndarray | None = None  #: allocation weights (None: all 1)
 
 
+_ALLOC_CACHE: dict[int, tuple] = {}  # per model: unit weights, actuated mask (hot path)
+
+
 def allocate_thrusters(model: PlantModel, tau_body, weights=None) -> np.ndarray:
     """Thruster commands for a body wrench demand (weighted pseudo-inverse + redistribution)."""
-    w = np.ones(model.n_thrusters) if weights is None else np.asarray(weights, float)
-    act = np.asarray(model.params.thrusters.actuated_dofs, dtype=float)
-    return allocate(np.asarray(tau_body, float), model.B_thr, w, model.thr_min_N,
-                    model.thr_max_N, act)
+    cached = _ALLOC_CACHE.get(id(model))
+    if cached is None or cached[2] is not model:
+        cached = (np.ones(model.n_thrusters),
+                  np.ascontiguousarray(model.params.thrusters.actuated_dofs, dtype=float), model)
+        _ALLOC_CACHE[id(model)] = cached
+    w = cached[0] if weights is None else np.asarray(weights, float)
+    return allocate(tau_body, model.B_thr, w, model.thr_min_N, model.thr_max_N, cached[1])
 
 
 def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
@@ -198,15 +204,14 @@ def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
     produced it is responsible for reporting it.
     """
     n = model.n_joints
-    tau = np.asarray(tau_cmd, dtype=float)
-    if tau.shape != (6 + n,) or not np.all(np.isfinite(tau)):
+    tau = np.array(tau_cmd, dtype=float)  # a private copy, C-contiguous
+    if tau.shape != (6 + n,) or not np.isfinite(tau.sum()):
         tau = np.zeros(6 + n)
     u_cmd = allocate_thrusters(model, tau[:6], cfg.thruster_weights)
-    tau_j = np.ascontiguousarray(tau[6:])
+    tau_j = tau[6:]
     vc, ac = current_world(state.t_s, current_params, state.current)
     c = np.zeros(7)
-    x = rk4_steps(state.t_s, state.x, cfg.physics_step_s, cfg.substeps, u_cmd, tau_j,
-                  np.ascontiguousarray(vc, dtype=float), np.ascontiguousarray(ac, dtype=float),
+    x = rk4_steps(state.t_s, state.x, cfg.physics_step_s, cfg.substeps, u_cmd, tau_j, vc, ac,
                   *model.arrays(), c)
     dt = cfg.physics_step_s * cfg.substeps
     cur = advance_current(current_params, state.current, dt, rng)
