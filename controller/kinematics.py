@@ -23,6 +23,8 @@ import numpy as np
 __all__ = [
     "ArmKinematics",
     "paper_arm_kinematics",
+    "robot_description",
+    "VEHICLE_DOF_NAMES",
     "skew",
     "quat_to_rot",
     "rot_to_quat",
@@ -104,12 +106,13 @@ L1_M, L2_M, L3_M, L4_M = 0.077, 0.147, 0.028, 0.075
 R_BODY_ARM0 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 
-def paper_arm_kinematics() -> ArmKinematics:
+def paper_arm_kinematics(mount_x_m: float = 0.32) -> ArmKinematics:
     """The paper's 4-DoF arm (tables 2-3) with the mount of docs/conventions.md.
 
     DH rows (d, theta_offset, a, alpha): (L1, 0, 0, -pi/2), (0, -pi/2, L2, 0),
-    (0, +pi/2, -L3, +pi/2), (L4, 0, 0, 0). The base sits at the bow, r = [0.32, 0, 0] m, with
-    z0 forward; R_link4_tool = R_body_arm0^T so that the tool frame is parallel to the body at q = 0.
+    (0, +pi/2, -L3, +pi/2), (L4, 0, 0, 0). The base sits at the bow, r = [mount_x_m, 0, 0] m
+    (0.32 m, half the 0.64 m hull of table 1), with z0 forward; R_link4_tool = R_body_arm0^T so
+    that the tool frame is parallel to the body at q = 0.
 
     Joint limits +-(3.0, 1.6, 1.6, 3.0) rad are *our* choice (the paper gives none): the roll joints
     1 and 4 nearly turn a full circle, the pitch joints 2 and 3 stay short of +-pi/2 so that the
@@ -126,7 +129,7 @@ def paper_arm_kinematics() -> ArmKinematics:
     lim = np.array([3.0, 1.6, 1.6, 3.0])
     return ArmKinematics(
         dh=dh,
-        r_body_arm0_m=np.array([0.32, 0.0, 0.0]),
+        r_body_arm0_m=np.array([float(mount_x_m), 0.0, 0.0]),
         R_body_arm0=R_BODY_ARM0,
         R_link4_tool=R_BODY_ARM0.T,
         q_min_rad=-lim,
@@ -134,11 +137,31 @@ def paper_arm_kinematics() -> ArmKinematics:
     )
 
 
+#: Names of the six body DoFs, in the order of nu_body (Fossen).
+VEHICLE_DOF_NAMES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+
+
+def robot_description(preset: str) -> tuple[ArmKinematics, tuple[int, ...]]:
+    """(arm kinematics, controlled vehicle DoFs) of a robot preset, as the controller knows it.
+
+    ``paper-auv`` (section 4.1): the arm of tables 2-3 at 0.32 m, all six body DoFs actuated.
+    ``tank`` (section 4.2): the same arm at the bow of a 0.53 m ROV (0.265 m ahead of CO),
+    actuated in surge, sway, heave and yaw only (roll and pitch are passive), so that
+    zeta = [u, v, w, r, qd_1..4] (n = 8). This is the controller's *kinematic* copy of the rig;
+    it holds no masses or hydrodynamics.
+    """
+    if preset == "paper-auv":
+        return paper_arm_kinematics(0.32), (0, 1, 2, 3, 4, 5)
+    if preset == "tank":
+        return paper_arm_kinematics(0.265), (0, 1, 2, 5)
+    raise ValueError(f"unknown robot preset {preset!r} (paper-auv | tank)")
+
+
 # ----------------------------------------------------------------------------------------------
 # kernels (float64, no Python objects)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _matmul(A, B):
     """A @ B with plain loops (numba's @ needs SciPy's BLAS, which we do not depend on)."""
     m, k = A.shape
@@ -153,7 +176,7 @@ def _matmul(A, B):
     return C
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _matvec(A, x):
     """A @ x with plain loops."""
     m, k = A.shape
@@ -166,7 +189,7 @@ def _matvec(A, x):
     return y
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _skew(d):
     """S(d) of the paper (section 2): S(d) x = d x x."""
     S = np.zeros((3, 3))
@@ -179,7 +202,7 @@ def _skew(d):
     return S
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _quat_to_rot(q):
     """Rotation matrix of a unit quaternion [w, x, y, z] (normalised here; body -> world)."""
     n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -197,7 +220,7 @@ def _quat_to_rot(q):
     return R
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rpy_to_rot(phi, theta, psi):
     """ZYX Euler: R = Rz(psi) Ry(theta) Rx(phi) (Fossen's J1(Theta))."""
     cf, sf = np.cos(phi), np.sin(phi)
@@ -216,7 +239,7 @@ def _rpy_to_rot(phi, theta, psi):
     return R
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _fk_kernel(dh, r_b0, R_b0, R_nt, q):
     """Forward kinematics in body axes.
 
@@ -253,7 +276,7 @@ def _fk_kernel(dh, r_b0, R_b0, R_nt, q):
     return p, _matmul(R, R_nt), z_axes, origins
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _jacobian_body_kernel(dh, r_b0, R_b0, R_nt, q):
     """Jacobian in body axes: [v_tool; omega_tool]_B = Jb [nu_body; qd], plus p/R of the tool."""
     n = dh.shape[0]
@@ -282,7 +305,7 @@ def _jacobian_body_kernel(dh, r_b0, R_b0, R_nt, q):
     return Jb, p, R_bt
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _jacobian_kernel(dh, r_b0, R_b0, R_nt, R_wb, q):
     """World-axes Jacobian of eq. (1): [pdot_world_tool; omega_world_tool] = J [nu_body; qd].
 

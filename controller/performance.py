@@ -18,27 +18,27 @@ import numpy as np
 __all__ = ["rho", "rho_dot", "rho_steady", "rho_zeta", "rho_zeta_dot"]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rho(t, M_lower, M_upper, rho_inf, decay):
     """Eq. (12): (1 - rho_inf/max M) exp(-l t) + rho_inf/max M."""
     r_inf = rho_inf / max(M_lower, M_upper)
     return (1.0 - r_inf) * np.exp(-decay * t) + r_inf
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rho_dot(t, M_lower, M_upper, rho_inf, decay):
     """Time derivative of eq. (12) (1/s)."""
     r_inf = rho_inf / max(M_lower, M_upper)
     return -decay * (1.0 - r_inf) * np.exp(-decay * t)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rho_zeta(t, rho0, rho_inf, decay):
     """Eq. (20): (rho0 - rho_inf) exp(-l t) + rho_inf, in the unit of the velocity it bounds."""
     return (rho0 - rho_inf) * np.exp(-decay * t) + rho_inf
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rho_zeta_dot(t, rho0, rho_inf, decay):
     return -decay * (rho0 - rho_inf) * np.exp(-decay * t)
 

@@ -42,7 +42,7 @@ __all__ = [
 # kernels
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _orientation_error(R_e, R_d):
     """Eq. (8c): e_o = 1/2 (n_e x n_d + o_e x o_d + a_e x a_d), columns of R_e and R_d."""
     e = np.zeros(3)
@@ -55,7 +55,7 @@ def _orientation_error(R_e, R_d):
     return e
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _L_matrix(R_e, R_d):
     """Eq. (10): L = 1/2 sum_c S(r_e,c) S(r_d,c) = 1/2 (R_d R_e^T - tr(R_e^T R_d) I).
 
@@ -76,31 +76,31 @@ def _L_matrix(R_e, R_d):
     return L
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _epsilon(xi, M_lower, M_upper):
     """Eq. (13): ln((1 + xi/M_l) / (1 - xi/M_u)); defined on -M_l < xi < M_u."""
     return np.log((1.0 + xi / M_lower) / (1.0 - xi / M_upper))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _R_corrected(xi, M_lower, M_upper):
     """d(eps)/d(xi) of eq. (13): (1/M_l + 1/M_u) / ((1 + xi/M_l)(1 - xi/M_u)) (> 0 on the domain)."""
     return (1.0 / M_lower + 1.0 / M_upper) / ((1.0 + xi / M_lower) * (1.0 - xi / M_upper))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _R_printed(xi, M_lower, M_upper):
     """Eq. (16) as printed: (1/M_l + 1/M_u) / ((1 - xi/M_l)(1 + xi/M_u)) (erratum)."""
     return (1.0 / M_lower + 1.0 / M_upper) / ((1.0 - xi / M_lower) * (1.0 + xi / M_upper))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _epsilon_zeta(xi):
     """Eq. (22): ln((1 + xi) / (1 - xi)) on -1 < xi < 1."""
     return np.log((1.0 + xi) / (1.0 - xi))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _R_zeta(xi):
     """Eq. (25): 2 / (1 - xi^2), which *is* d(eq. 22)/d(xi) (no erratum at the second level)."""
     return 2.0 / (1.0 - xi * xi)
