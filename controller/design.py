@@ -1,0 +1,583 @@
+"""The design assistant (the paper's Level I-a): sampled-data gains and the feasibility checks.
+
+Gains (ours, docs/method.md section 5). Linearised about xi = 0, the first level of channel i is
+xi_dot = -lambda1_i xi with lambda1_i = k_i R0_i^2 dPhi_i / rho_i^2 (R0 = 1/M_lower + 1/M_upper,
+dPhi the contact stiffness df/dchi for the force channel and 1 for the others, DESIGN finding 3);
+the second level of DoF j is e_dot = -lambda2_j e with lambda2_j = 4 K_zeta_j / (m_j rho_zeta_j^2)
+(R_zeta(0) eps_zeta'(0) = 4, m_j the DoF's inertia). Each loop is a first-order loop behind a lag:
+
+* level II: the sample period, the velocity filter and the actuator (thrusters),
+  tau_v = T + 1/(2 pi f_v) + tau_act; we ask lambda2 tau_v = c_zeta (0.5: a first-order loop
+  behind a lag tau is well damped for lambda tau <= 1/4 ... 1/2; we take the upper end because the
+  barrier only adds gain where it is needed and a slow inner loop costs first-level speed);
+* level I: the sample period, the force filter (force channel) or the pose filter (the others),
+  and the closed inner loop of the DoFs that carry the row, tau_i = T + 1/(2 pi f) +
+  sum_j |S_ij| tau_v,j / c_zeta / sum_j |S_ij| with S_ij = J_ij J#_ji (``task_shares``); we ask
+  lambda1 tau_i = c (0.25 is critical damping of an integrator behind a first-order lag).
+
+So k_i = c rho_min_i^2 / (R0_i^2 dPhi_i tau_i) with rho_min = rho_inf / max(M) (the steady value
+of eq. 12, where the loop is fastest) and K_zeta_j = lambda2 m_j rho_zeta_inf_j^2 / 4 with m_j a
+*lower* bound of the inertia (so the true loop is slower, never faster, than designed). With no
+filters and lags tau_i = T (1 + 1/c_zeta) and the rule is DESIGN's k = c rho^2 / (R0^2 dPhi T) up to
+that factor. The bounds are user inputs: model-free does not mean bound-free (Remark 2).
+
+rho_zeta_inf ("auto"): the level-II law is a proportional velocity loop, so a steady load d_j
+(N or N m: contact reaction, current drag, weight) is held at a velocity error where
+K_zeta/rho R_zeta(xi) eps_zeta(xi) = d. We place that at xi_zeta = 0.5 (where the barrier's gain is
+still only 1.5 times its linear value), which gives rho_zeta_inf = 4 d / (g R_zeta(0.5) eps_zeta(0.5))
+with g = lambda2 m the loop's linear gain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+
+from .kinematics import ArmKinematics, robot_description
+from .performance import rho as rho_fn
+from .performance import rho_zeta as rho_zeta_fn
+from .ppc import CHANNELS, PPCParams
+
+__all__ = [
+    "GainDesign",
+    "Check",
+    "DesignReport",
+    "contact_stiffness_bound",
+    "default_inertia_lower",
+    "arm_inertia_lower",
+    "default_load_bound",
+    "default_actuator_lag",
+    "design_gains",
+    "filtered_noise_std",
+    "check_feasibility",
+    "zeta_r_noise_std",
+    "task_shares",
+    "ppc_params_from_settings",
+    "PAPER_STIFFNESS_BOUND_NPM",
+]
+
+_XI_SS = 0.5
+_RE_SS = (2.0 / (1.0 - _XI_SS**2)) * math.log((1.0 + _XI_SS) / (1.0 - _XI_SS))  # R_zeta eps_zeta at 0.5
+
+
+def contact_stiffness_bound(stiffness: float, exponent: float, f_max_N: float) -> float:
+    """sup df/dchi (N/m) of f = stiffness chi^exponent over 0 < f <= f_max_N (exponent >= 1):
+    exponent stiffness^(1/exponent) f_max^((exponent - 1)/exponent)."""
+    if exponent < 1.0:
+        raise ValueError("contact_stiffness_bound: exponent < 1 has an unbounded stiffness at contact")
+    return exponent * stiffness ** (1.0 / exponent) * f_max_N ** ((exponent - 1.0) / exponent)
+
+
+#: The paper's panel, f = 300 chi^2, up to f_max = 5 N: 2 sqrt(300 * 5) = 77.5 N/m.
+PAPER_STIFFNESS_BOUND_NPM = contact_stiffness_bound(300.0, 2.0, 5.0)
+
+
+#: Link masses of the paper's arm, table 3 (kg).
+PAPER_LINK_MASSES_KG = (0.1, 0.2, 0.1, 0.12)
+#: Reflected rotor inertia of a small geared joint actuator, n^2 J_rotor = 100^2 x 2e-7 kg m^2.
+JOINT_ACTUATOR_INERTIA_KGM2 = 2e-3
+
+
+def arm_inertia_lower(kin: ArmKinematics, q_joints_rad, link_masses_kg=PAPER_LINK_MASSES_KG,
+                      actuator_inertia_kgm2: float = JOINT_ACTUATOR_INERTIA_KGM2) -> np.ndarray:
+    """Lower bounds (kg m^2) of each joint's inertia at a posture: the actuator's reflected inertia
+    plus the outboard links as point masses at their centres (half-way between consecutive frame
+    origins) about the joint axis. Distributed mass and added mass only add to it."""
+    from .kinematics import _fk_kernel
+
+    q = np.asarray(q_joints_rad, dtype=float)
+    p_tool, _, z_axes, origins = _fk_kernel(kin.dh, kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, q)
+    nj = kin.n_joints
+    ends = np.vstack([origins, p_tool[None, :]])  # frame origins 0..n
+    centres = 0.5 * (ends[:-1] + ends[1:])
+    out = np.full(nj, float(actuator_inertia_kgm2))
+    for i in range(nj):
+        z, o = z_axes[i], origins[i]
+        for k in range(i, nj):
+            r = centres[k] - o
+            r_perp = r - (r @ z) * z
+            out[i] += link_masses_kg[k] * float(r_perp @ r_perp)
+    return out
+
+
+def default_inertia_lower(preset: str = "paper-auv", q_joints_rad=(0.0, 0.5, -0.5, 0.0)) -> np.ndarray:
+    """Lower bounds of the inertia seen by each controlled DoF (kg, kg m^2); documented defaults.
+
+    Vehicle: the dry hull of table 1 (12 kg; 0.64 x 0.24 x 0.25 m box: Ixx = m (W^2 + H^2)/12 =
+    0.12, Iyy = 0.47, Izz = 0.47 kg m^2); added mass and the arm only add to these. The tank ROV
+    (section 4.2, about 11 kg, 0.53 x 0.245 x 0.254 m): 11 kg and Izz = 0.31 kg m^2. Joints:
+    ``arm_inertia_lower`` at the nominal posture (table 3 masses as point masses, plus 2e-3 kg m^2
+    of reflected actuator inertia, a small geared joint motor).
+    """
+    if preset == "paper-auv":
+        m, (L, W, H) = 12.0, (0.64, 0.24, 0.25)
+        dofs = (0, 1, 2, 3, 4, 5)
+    elif preset == "tank":
+        m, (L, W, H) = 11.0, (0.53, 0.245, 0.254)
+        dofs = (0, 1, 2, 5)
+    else:
+        raise ValueError(f"unknown robot preset {preset!r}")
+    kin, _ = robot_description(preset)
+    inertia = np.array([m, m, m, m * (W**2 + H**2) / 12, m * (L**2 + H**2) / 12, m * (L**2 + W**2) / 12])
+    return np.concatenate([inertia[list(dofs)], arm_inertia_lower(kin, q_joints_rad)])
+
+
+def default_actuator_lag(preset: str = "paper-auv") -> np.ndarray:
+    """Actuator time constants per controlled DoF (s) for the gain design: 0.05 s on the vehicle
+    DoFs (a small brushless thruster's speed loop, typical), 0 on the joints (a current-controlled
+    joint motor responds within a sample)."""
+    nv = 6 if preset == "paper-auv" else 4 if preset == "tank" else None
+    if nv is None:
+        raise ValueError(f"unknown robot preset {preset!r}")
+    return np.concatenate([np.full(nv, 0.05), np.zeros(4)])
+
+
+def default_load_bound(preset: str = "paper-auv", f_max_N: float = 5.0, contact_feedforward: bool = True) -> np.ndarray:
+    """Bounds of the steady loads per controlled DoF (N, N m) for rho_zeta_inf = "auto".
+
+    Without contact feed-forward the contact reaction f_max dominates: f_max on the vehicle's
+    linear DoFs, f_max times the tool's lever from CO (about 0.65 m) on its rotations, f_max times
+    the arm's reach (0.33 m) on the joints. With it (hardened default) what is left is friction
+    along the panel (0.1 f_max, a Coulomb coefficient of 0.1) on the same levers. On top: a 0.1 m/s
+    current's drag on the vehicle (about 1 N, 0.3 N m) and 0.2 N m of net buoyancy on the joints.
+    """
+    if preset == "paper-auv":
+        dofs = (0, 1, 2, 3, 4, 5)
+    elif preset == "tank":
+        dofs = (0, 1, 2, 5)
+    else:
+        raise ValueError(f"unknown robot preset {preset!r}")
+    f = (0.1 if contact_feedforward else 1.0) * f_max_N
+    veh = np.array([f + 1.0] * 3 + [0.65 * f + 0.3] * 3)
+    return np.concatenate([veh[list(dofs)], np.full(4, 0.33 * f + 0.2)])
+
+
+@dataclass(frozen=True)
+class GainDesign:
+    """Result of ``design_gains``.
+
+    k : (6,) first-level gains (eq. 15). K_zeta : (n,) second-level gains (eq. 24).
+    rho_zeta_inf : (n,) m/s, rad/s, steady velocity envelopes (given, or "auto").
+    lambda1_per_s : (6,) designed linearised first-level poles at the steady envelope.
+    lambda2_per_s : (n,) designed linearised second-level poles.
+    tau1_s : (6,) s, the lags the first level is designed against; tau2_s : (n,) s, the inner loops'.
+    R0 : (6,), rho_min : (6,), dPhi : (6,) the numbers of the rule.
+    """
+
+    k: np.ndarray
+    K_zeta: np.ndarray
+    rho_zeta_inf: np.ndarray
+    lambda1_per_s: np.ndarray
+    lambda2_per_s: np.ndarray
+    tau1_s: np.ndarray
+    tau2_s: np.ndarray
+    R0: np.ndarray
+    rho_min: np.ndarray
+    dPhi: np.ndarray
+
+
+def _lag(fc_hz: float) -> float:
+    return 0.0 if fc_hz is None or fc_hz <= 0 else 1.0 / (2.0 * math.pi * fc_hz)
+
+
+def design_gains(
+    M_lower: Sequence[float],
+    M_upper: Sequence[float],
+    rho_inf: Sequence[float],
+    dt_s: float,
+    stiffness_bound_Npm: float,
+    *,
+    inertia_lower: Sequence[float],
+    rho_zeta_inf: Sequence[float] | None = None,
+    load_bound: Sequence[float] | None = None,
+    c: float = 0.25,
+    c_zeta: float = 0.5,
+    force_filter_hz: float = 0.0,
+    velocity_filter_hz: float = 0.0,
+    pose_filter_hz: float = 0.0,
+    actuator_lag_s: Sequence[float] | float = 0.0,
+    zeta_r_noise_std: Sequence[float] | None = None,
+    noise_sigmas: float = 4.0,
+    task_shares: np.ndarray | None = None,
+) -> GainDesign:
+    """Sampled-data gains of both levels (module docstring).
+
+    M_lower, M_upper, rho_inf : (6,) the envelopes (f, y, z, o1, o2, o3). dt_s : s, control period.
+    stiffness_bound_Npm : an upper bound of df/dchi over the force range (N/m).
+    inertia_lower : (n,) kg or kg m^2, lower bounds of each controlled DoF's inertia.
+    rho_zeta_inf : (n,) the steady velocity envelopes, or None for "auto" from ``load_bound``
+    (n,) N / N m, and at least ``noise_sigmas`` times ``zeta_r_noise_std`` (n,) if given (see
+    ``zeta_r_noise_std``). c, c_zeta : the loops' pole-times-lag products (0.25 both by default).
+    force_filter_hz, velocity_filter_hz, pose_filter_hz : the law's filters (0 = none);
+    actuator_lag_s : (n,) or scalar, actuator time constants (thrusters).
+    task_shares : (6, n) J_ij J#_ji at a nominal posture (``task_shares``): which DoFs carry each
+    task row, hence which inner lags the row sees (None: the slowest DoF's, conservative).
+    """
+    Ml, Mu, ri = (np.asarray(v, dtype=float).reshape(6) for v in (M_lower, M_upper, rho_inf))
+    m = np.asarray(inertia_lower, dtype=float)
+    if not (dt_s > 0 and stiffness_bound_Npm > 0 and np.all(m > 0) and 0 < c and 0 < c_zeta):
+        raise ValueError("design_gains: dt_s, stiffness_bound_Npm, inertia_lower, c, c_zeta must be > 0")
+    tau2 = dt_s + _lag(velocity_filter_hz) + np.broadcast_to(np.asarray(actuator_lag_s, dtype=float), m.shape)
+    lam2 = c_zeta / tau2
+    g = lam2 * m  # linear gain of the velocity loop, N/(m/s) or N m/(rad/s)
+    if rho_zeta_inf is None:
+        if load_bound is None:
+            raise ValueError("design_gains: give rho_zeta_inf or load_bound (for rho_zeta_inf = auto)")
+        d = np.asarray(load_bound, dtype=float).reshape(m.shape)
+        rz = 4.0 * d / (g * _RE_SS)
+        if zeta_r_noise_std is not None:
+            # zeta_r carries the pose noise times the first-level gain: keep it well inside
+            rz = np.maximum(rz, noise_sigmas * np.asarray(zeta_r_noise_std, dtype=float).reshape(m.shape))
+    else:
+        rz = np.broadcast_to(np.asarray(rho_zeta_inf, dtype=float), m.shape).copy()
+    K_zeta = g * rz**2 / 4.0
+    R0 = 1.0 / Ml + 1.0 / Mu
+    rho_min = ri / np.maximum(Ml, Mu)
+    dPhi = np.array([stiffness_bound_Npm, 1, 1, 1, 1, 1], dtype=float)
+    # the inner lag each task row sees: its DoFs' closed-loop lags tau2 / c_zeta, weighted by how
+    # much of the row each DoF carries (|J_ij J#_ji|, ``task_shares``); without shares, the slowest
+    if task_shares is None:
+        inner = np.full(6, float(np.max(tau2)) / c_zeta)
+    else:
+        sh = np.abs(np.asarray(task_shares, dtype=float)).reshape(6, m.shape[0])
+        inner = (sh @ (tau2 / c_zeta)) / np.maximum(sh.sum(axis=1), 1e-12)
+    tau1 = dt_s + inner
+    tau1[0] += _lag(force_filter_hz)
+    tau1[1:] += _lag(pose_filter_hz)
+    lam1 = c / tau1
+    k = lam1 * rho_min**2 / (R0**2 * dPhi)
+    return GainDesign(k=k, K_zeta=K_zeta, rho_zeta_inf=rz, lambda1_per_s=lam1, lambda2_per_s=lam2,
+                      tau1_s=tau1, tau2_s=tau2, R0=R0, rho_min=rho_min, dPhi=dPhi)
+
+
+def _nominal_J_pinv(kin, q_joints_rad, vehicle_dofs, pinv_weights):
+    from .kinematics import jacobian
+    from .ppc import default_pinv_weights
+
+    vd = list(vehicle_dofs)
+    J = jacobian(kin, np.eye(3), np.asarray(q_joints_rad, dtype=float))
+    J = np.concatenate([J[:, vd], J[:, 6:]], axis=1)
+    w = default_pinv_weights(kin, tuple(vd)) if pinv_weights is None else np.asarray(pinv_weights, dtype=float)
+    Wi = np.diag(1.0 / w)
+    return J, Wi @ J.T @ np.linalg.inv(J @ Wi @ J.T)
+
+
+def task_shares(kin: ArmKinematics, q_joints_rad, vehicle_dofs=(0, 1, 2, 3, 4, 5), pinv_weights=None) -> np.ndarray:
+    """(6, n) shares S_ij = J_ij J#_ji of task row i carried by DoF j at a posture (R_world_body = I);
+    each row sums to 1 (J J# = I). With the paper's arm reaching forward, the force row (x) is
+    carried by the vehicle's surge: the arm is nearly stretched along x."""
+    J, Jp = _nominal_J_pinv(kin, q_joints_rad, vehicle_dofs, pinv_weights)
+    return J * Jp.T
+
+
+def zeta_r_noise_std(
+    kin: ArmKinematics,
+    q_joints_rad: Sequence[float],
+    lambda1_per_s: Sequence[float],
+    *,
+    vehicle_dofs: Sequence[int] = (0, 1, 2, 3, 4, 5),
+    pinv_weights: Sequence[float] | None = None,
+    position_std_m: float = 0.0,
+    attitude_std_rad: float = 0.0,
+    joint_std_rad: float = 0.0,
+    pose_filter_hz: float = 0.0,
+    dt_s: float = 1e-3,
+) -> np.ndarray:
+    """Std (n,) of the pose-noise part of zeta_r at a nominal posture (R_world_body = I).
+
+    Linearised: the first level maps a tool-pose error to xdot_r = -lambda1 e (orientation rows:
+    L^T ~ -I at zero error, the sign does not matter for a std), and zeta_r = J# xdot_r. The tool
+    pose noise per component: position_std plus attitude_std times the tool's lever from CO, plus
+    joint_std times the arm's reach; attitude noise adds attitude_std (rad) on the orientation
+    rows. A pose filter divides the white-noise std by sqrt((2 - a) / a).
+    """
+    from .kinematics import tool_pose_body
+
+    q = np.asarray(q_joints_rad, dtype=float)
+    _, Jp = _nominal_J_pinv(kin, q, vehicle_dofs, pinv_weights)
+    lever = float(np.linalg.norm(tool_pose_body(kin, q)[0]))
+    sp = math.sqrt(position_std_m**2 + (attitude_std_rad * lever) ** 2 + (joint_std_rad * kin.reach_m) ** 2)
+    so = math.sqrt(attitude_std_rad**2 + kin.n_joints * joint_std_rad**2)
+    a = 1.0 if pose_filter_hz <= 0 else 1.0 - math.exp(-2.0 * math.pi * pose_filter_hz * dt_s)
+    shrink = math.sqrt(a / (2.0 - a))
+    lam = np.asarray(lambda1_per_s, dtype=float).reshape(6)
+    # the force row is driven by the force noise, not the pose: leave it out here
+    sx = lam * shrink * np.array([0.0, sp, sp, so, so, so])
+    return np.sqrt((Jp**2) @ (sx**2))
+
+
+# ----------------------------------------------------------------------------------------------
+# feasibility
+
+
+@dataclass(frozen=True)
+class Check:
+    """One condition. ``severity`` "error" (a condition of section 3) or "warning" (advice)."""
+
+    name: str
+    channel: str
+    ok: bool
+    detail: str
+    severity: Literal["error", "warning"] = "error"
+
+
+@dataclass(frozen=True)
+class DesignReport:
+    """All checks; ``ok`` when no error-level check failed."""
+
+    checks: tuple[Check, ...] = field(default_factory=tuple)
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok for c in self.checks if c.severity == "error")
+
+    @property
+    def violations(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok and c.severity == "error"]
+
+    @property
+    def warnings(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok and c.severity == "warning"]
+
+    def find(self, name: str, channel: str | None = None) -> list[Check]:
+        return [c for c in self.checks if c.name == name and (channel is None or c.channel == channel)]
+
+    def __str__(self) -> str:
+        lines = []
+        for c in self.checks:
+            mark = "ok  " if c.ok else ("FAIL" if c.severity == "error" else "warn")
+            lines.append(f"[{mark}] {c.name:<24} {c.channel:<8} {c.detail}")
+        return "\n".join(lines)
+
+
+def _strictly_greater(a: float, b: float) -> bool:
+    """a > b, with a == b up to rounding counted as *not* greater (4 - 3.9 is 0.1000...09)."""
+    return a - b > 1e-9 * max(1.0, abs(a), abs(b))
+
+
+def filtered_noise_std(sigma: float, cutoff_hz: float, dt_s: float) -> float:
+    """Std of white noise of std ``sigma`` (per sample) after y += a (x - y), a = 1 - exp(-2 pi f_c T):
+    sigma sqrt(a / (2 - a)). No filter (cutoff 0): sigma."""
+    if cutoff_hz is None or cutoff_hz <= 0:
+        return float(sigma)
+    a = 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+    return float(sigma * math.sqrt(a / (2.0 - a)))
+
+
+def check_feasibility(
+    *,
+    M_lower: Sequence[float],
+    M_upper: Sequence[float],
+    rho_inf: Sequence[float],
+    decay: Sequence[float],
+    e0: Sequence[float],
+    force_min_N: float,
+    force_max_N: float,
+    f_d: Callable[[float], float],
+    duration_s: float,
+    dt_s: float,
+    e_zeta0: Sequence[float] | None = None,
+    rho_zeta0: Sequence[float] | None = None,
+    noise_relative_std: float = 0.0,
+    force_filter_hz: float = 0.0,
+    k: Sequence[float] | None = None,
+    stiffness_bound_Npm: float | None = None,
+    orientation_angle0_rad: float | None = None,
+    noise_sigmas: float = 5.0,
+    n_samples: int = 20001,
+) -> DesignReport:
+    """Every condition of section 3 for a design, as a list of checks.
+
+    * ``initial-envelope`` (each channel): -M_lower < e_i(0) / rho_i(0) < M_upper (rho_i(0) = 1).
+    * ``contact-floor``: inf_t (f_d(t) - M_lower rho_f(t)) > force_min_N over [0, duration_s].
+    * ``force-ceiling``: sup_t (f_d(t) + M_upper rho_f(t)) < force_max_N.
+      Both are strict (section 3); an equality up to rounding is reported as a violation
+      (table 4 sits exactly on both at t = 0, DESIGN finding 8).
+    * ``velocity-envelope-start`` (each DoF): rho_zeta_i(0) > |e_zeta_i(0)| (eq. 20).
+    * ``orientation-range``: the initial relative rotation below 90 deg (L of eq. 10 full rank).
+    * ``sampling`` (each channel, if k and the stiffness bound are given): the linearised pole at
+      the steady envelope times T, k R0^2 dPhi / rho_min^2 * T, below 1 (warning above 0.5).
+    * ``force-noise`` (warning): the filtered force noise std sigma_f = relative_std f_d
+      sqrt(a/(2-a)) against the smaller steady force margin min(M_lower, M_upper) rho_inf / max(M):
+      a warning when the margin is below ``noise_sigmas`` sigma_f (finding 4: 0.103 N at 4 N).
+    """
+    Ml, Mu, ri, l = (np.broadcast_to(np.asarray(v, dtype=float), (6,)) for v in (M_lower, M_upper, rho_inf, decay))
+    e0 = np.asarray(e0, dtype=float).reshape(6)
+    checks: list[Check] = []
+    for i, ch in enumerate(CHANNELS):
+        xi0 = e0[i] / 1.0  # rho_i(0) = 1 for eq. (12)
+        ok = _strictly_greater(xi0, -Ml[i]) and _strictly_greater(Mu[i], xi0)
+        checks.append(Check("initial-envelope", ch, ok,
+                            f"-M_lower = {-Ml[i]:g} < xi(0) = e(0)/rho(0) = {xi0:g} < M_upper = {Mu[i]:g}"))
+    t = np.linspace(0.0, float(duration_s), int(n_samples))
+    fd = np.array([f_d(float(tt)) for tt in t])
+    rf = rho_fn(t, Ml[0], Mu[0], ri[0], l[0])
+    low = fd - Ml[0] * rf
+    high = fd + Mu[0] * rf
+    i_lo, i_hi = int(np.argmin(low)), int(np.argmax(high))
+    ok = _strictly_greater(low[i_lo], force_min_N)
+    eq = abs(low[i_lo] - force_min_N) <= 1e-9 * max(1.0, force_min_N)
+    checks.append(Check(
+        "contact-floor", "f", ok,
+        f"inf_t (f_d - M_lower rho_f) = {low[i_lo]:.6g} N at t = {t[i_lo]:g} s "
+        + ("== f_min: equality violates the strict inequality of section 3" if eq else
+           (f"> f_min = {force_min_N:g} N" if ok else f"<= f_min = {force_min_N:g} N"))
+        + ("" if ok else f"; e.g. M_lower < {(fd[i_lo] - force_min_N) / rf[i_lo]:.6g} or f_min < {low[i_lo]:.6g}")))
+    ok = _strictly_greater(force_max_N, high[i_hi])
+    eq = abs(high[i_hi] - force_max_N) <= 1e-9 * max(1.0, force_max_N)
+    checks.append(Check(
+        "force-ceiling", "f", ok,
+        f"sup_t (f_d + M_upper rho_f) = {high[i_hi]:.6g} N at t = {t[i_hi]:g} s "
+        + ("== f_max: equality violates the strict inequality of section 3" if eq else
+           (f"< f_max = {force_max_N:g} N" if ok else f">= f_max = {force_max_N:g} N"))
+        + ("" if ok else f"; e.g. M_upper < {(force_max_N - fd[i_hi]) / rf[i_hi]:.6g} or f_max > {high[i_hi]:.6g}")))
+    if e_zeta0 is not None and rho_zeta0 is not None:
+        ez = np.abs(np.asarray(e_zeta0, dtype=float))
+        r0 = np.broadcast_to(np.asarray(rho_zeta0, dtype=float), ez.shape)
+        for j in range(ez.shape[0]):
+            checks.append(Check("velocity-envelope-start", f"zeta_{j + 1}", bool(_strictly_greater(r0[j], ez[j])),
+                                f"rho_zeta(0) = {r0[j]:g} > |e_zeta(0)| = {ez[j]:g}"))
+    if orientation_angle0_rad is not None:
+        a = abs(float(orientation_angle0_rad))
+        checks.append(Check("orientation-range", "o", a < math.pi / 2,
+                            f"initial relative rotation {math.degrees(a):.3g} deg < 90 deg (L of eq. 10 full rank)"))
+    if k is not None and stiffness_bound_Npm is not None:
+        kk = np.broadcast_to(np.asarray(k, dtype=float), (6,))
+        R0 = 1.0 / Ml + 1.0 / Mu
+        rmin = ri / np.maximum(Ml, Mu)
+        dPhi = np.array([stiffness_bound_Npm, 1, 1, 1, 1, 1], dtype=float)
+        for i, ch in enumerate(CHANNELS):
+            lam = kk[i] * R0[i] ** 2 * dPhi[i] / rmin[i] ** 2
+            prod = lam * dt_s
+            checks.append(Check("sampling", ch, prod < 1.0,
+                                f"linearised pole {lam:.4g} 1/s at the steady envelope, times T = {dt_s:g} s: "
+                                f"{prod:.3g} (< 1 needed, about 0.25 or less advised; finding 3)",
+                                "error" if prod >= 1.0 else "warning"))
+            if prod < 0.5:
+                checks[-1] = Check(checks[-1].name, ch, True, checks[-1].detail, "warning")
+            elif prod < 1.0:
+                checks[-1] = Check(checks[-1].name, ch, False, checks[-1].detail, "warning")
+    # force noise against the smaller steady margin
+    f_steady = float(np.median(fd))
+    sigma_raw = noise_relative_std * f_steady
+    sigma_f = filtered_noise_std(sigma_raw, force_filter_hz, dt_s)
+    margin = min(Ml[0], Mu[0]) * ri[0] / max(Ml[0], Mu[0])
+    ok = margin >= noise_sigmas * sigma_f
+    detail = (f"filtered force noise sigma = {sigma_f:.3g} N ({noise_relative_std:g} x {f_steady:g} N raw, "
+              f"filter {force_filter_hz:g} Hz) vs steady margin {margin:.3g} N = {margin / sigma_f if sigma_f > 0 else math.inf:.3g} sigma")
+    if not ok and sigma_raw > 0:
+        r = (margin / (noise_sigmas * sigma_raw)) ** 2
+        a = 2.0 * r / (1.0 + r)
+        fc = -math.log(1.0 - a) / (2.0 * math.pi * dt_s) if a < 1 else math.inf
+        detail += f"; {noise_sigmas:g} sigma needs a cut-off <= {fc:.3g} Hz"
+    checks.append(Check("force-noise", "f", bool(ok), detail, "warning"))
+    return DesignReport(tuple(checks))
+
+
+# ----------------------------------------------------------------------------------------------
+# from scenario settings (the composition root's helper)
+
+
+def _per_dof(v, n: int, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{what}: expected {n} values, got {a.shape}")
+    return a
+
+
+def ppc_params_from_settings(
+    settings,
+    tau_max: Sequence[float],
+    *,
+    stiffness_bound_Npm: float,
+    inertia_lower: Sequence[float] | None = None,
+    load_bound: Sequence[float] | None = None,
+    actuator_lag_s: Sequence[float] | None = None,
+    force_filter_hz: float | None = None,
+    velocity_filter_hz: float | None = None,
+    pose_filter_hz: float = 20.0,
+    pose_noise: dict | None = None,
+    q_nominal_rad: Sequence[float] = (0.0, 0.5, -0.5, 0.0),
+    c_design: float = 0.25,
+    c_zeta_design: float = 0.5,
+    kin: ArmKinematics | None = None,
+    vehicle_dofs: tuple[int, ...] | None = None,
+    **overrides,
+) -> tuple[PPCParams, GainDesign | None]:
+    """PPCParams for a ``controller.config.ControllerSettings`` (mode "paper" or "hardened").
+
+    stiffness_bound_Npm (required): an upper bound of df/dchi over the force range, the designer's
+    knowledge of the panel (``contact_stiffness_bound``; 77.5 N/m for the paper's 300 chi^2 up to
+    5 N, 250 N/m for the tank's linear spring). A bound that is too low makes the force loop
+    faster than designed (we saw the tank oscillate with the paper's bound).
+
+    paper: gains "auto" are the paper's k_i = 0.2, K_zeta = 2; rho_zeta0 "auto" = 1.0 (section 4.1)
+    and rho_zeta_inf "auto" = rho_zeta0 (the paper gives no other value); no filters.
+    hardened: gains "auto" from ``design_gains`` (returned too), rho_zeta "auto" likewise; the
+    filters and the breach action from [controller]. tau_max: (n,) from the composition root.
+    """
+    c = settings.controller
+    perf = settings.performance
+    mode = c.mode
+    if mode not in ("paper", "hardened"):
+        raise ValueError(f"ppc_params_from_settings: mode {mode!r} is not a PPC mode")
+    if kin is None or vehicle_dofs is None:
+        k0, v0 = robot_description(settings.robot)
+        kin = kin or k0
+        vehicle_dofs = vehicle_dofs or v0
+    n = len(vehicle_dofs) + kin.n_joints
+    envs = (perf.force, perf.position, perf.position, perf.orientation, perf.orientation, perf.orientation)
+    Ml = np.array([e.M_lower for e in envs])
+    Mu = np.array([e.M_upper for e in envs])
+    ri = np.array([e.rho_inf for e in envs])
+    dec = np.array([e.decay for e in envs])
+    vel = perf.velocity
+    dt = float(settings.control_period_s)
+    design = None
+    if mode == "paper":
+        k = np.full(6, 0.2) if c.gains == "auto" else np.asarray(c.gains.k, dtype=float)
+        Kz = np.full(n, 2.0) if c.gains == "auto" else _per_dof(c.gains.k_zeta, n, "k_zeta")
+        r0 = np.full(n, 1.0) if vel.rho0 == "auto" else _per_dof(vel.rho0, n, "rho0")
+        rinf = r0.copy() if vel.rho_inf == "auto" else _per_dof(vel.rho_inf, n, "rho_inf")
+        ff_hz, fv_hz = 0.0, 0.0
+    else:
+        ff_hz = float(c.force_filter_hz if force_filter_hz is None else force_filter_hz)
+        fv_hz = float(c.velocity_filter_hz if velocity_filter_hz is None else velocity_filter_hz)
+        m = np.asarray(inertia_lower if inertia_lower is not None else default_inertia_lower(settings.robot), dtype=float)
+        cff = overrides.get("contact_feedforward", True)
+        lb = load_bound if load_bound is not None else default_load_bound(settings.robot, perf.force_max_N, bool(cff))
+        lag = default_actuator_lag(settings.robot) if actuator_lag_s is None else actuator_lag_s
+        rz_given = None if vel.rho_inf == "auto" else _per_dof(vel.rho_inf, n, "rho_inf")
+        shares = task_shares(kin, q_nominal_rad, vehicle_dofs, overrides.get("pinv_weights"))
+        common = dict(inertia_lower=m, load_bound=lb, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
+                      pose_filter_hz=pose_filter_hz, actuator_lag_s=lag, task_shares=shares,
+                      c=c_design, c_zeta=c_zeta_design)
+        design = design_gains(Ml, Mu, ri, dt, stiffness_bound_Npm, rho_zeta_inf=rz_given, **common)
+        if rz_given is None and pose_noise:
+            sig = zeta_r_noise_std(kin, q_nominal_rad, design.lambda1_per_s, vehicle_dofs=vehicle_dofs,
+                                   pinv_weights=overrides.get("pinv_weights"), pose_filter_hz=pose_filter_hz,
+                                   dt_s=dt, **pose_noise)
+            design = design_gains(Ml, Mu, ri, dt, stiffness_bound_Npm, rho_zeta_inf=None,
+                                  zeta_r_noise_std=sig, **common)
+        rinf = design.rho_zeta_inf
+        if c.gains == "auto":
+            k, Kz = design.k, design.K_zeta
+        else:
+            k, Kz = np.asarray(c.gains.k, dtype=float), _per_dof(c.gains.k_zeta, n, "k_zeta")
+        # "auto": the paper's rho_zeta0 = 1 (m/s, rad/s) as a floor, raised at init above
+        # 1.5 |e_zeta(0)| (PPCParams.auto_rho_zeta0); with the constant-pole schedule a wide start
+        # costs no gain
+        r0 = np.full(n, 1.0) if vel.rho0 == "auto" else _per_dof(vel.rho0, n, "rho0")
+        r0 = np.maximum(r0, rinf)
+    kw = dict(kin=kin, tau_max=np.asarray(tau_max, dtype=float), mode=mode, vehicle_dofs=tuple(vehicle_dofs),
+              dt_s=dt, M_lower=Ml, M_upper=Mu, rho_inf=ri, decay=dec, k=k, rho_zeta0=r0, rho_zeta_inf=rinf,
+              decay_zeta=float(vel.decay), K_zeta=Kz, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
+              pose_filter_hz=pose_filter_hz if mode == "hardened" else 0.0,
+              breach_action=c.breach_action, force_min_N=perf.force_min_N)
+    kw.update(overrides)
+    return PPCParams(**kw), design
