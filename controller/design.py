@@ -388,6 +388,7 @@ def check_feasibility(
     orientation_angle0_rad: float | None = None,
     noise_sigmas: float = 5.0,
     n_samples: int = 20001,
+    min_slack_s: float = 0.2,
 ) -> DesignReport:
     """Every condition of section 3 for a design, as a list of checks.
 
@@ -400,6 +401,9 @@ def check_feasibility(
     * ``orientation-range``: the initial relative rotation below 90 deg (L of eq. 10 full rank).
     * ``sampling`` (each channel, if k and the stiffness bound are given): the linearised pole at
       the steady envelope times T, k R0^2 dPhi / rho_min^2 * T, below 1 (warning above 0.5).
+    * ``initial-slack`` (warning, each channel): when the closing envelope reaches the initial
+      error, t* with M rho(t*) = |e(0)| on that side, and the rate M |rho_dot(t*)| the error must
+      shrink at from then on; a warning when t* < ``min_slack_s`` (table 4's force: 0.061 s and 6.2 N/s).
     * ``force-noise`` (warning): the filtered force noise std sigma_f = relative_std f_d
       sqrt(a/(2-a)) against the smaller steady force margin min(M_lower, M_upper) rho_inf / max(M):
       a warning when the margin is below ``noise_sigmas`` sigma_f (finding 4: 0.103 N at 4 N).
@@ -412,6 +416,18 @@ def check_feasibility(
         ok = _strictly_greater(xi0, -Ml[i]) and _strictly_greater(Mu[i], xi0)
         checks.append(Check("initial-envelope", ch, ok,
                             f"-M_lower = {-Ml[i]:g} < xi(0) = e(0)/rho(0) = {xi0:g} < M_upper = {Mu[i]:g}"))
+    for i, ch in enumerate(CHANNELS):
+        side = Ml[i] if e0[i] < 0 else Mu[i]
+        r_min = ri[i] / max(Ml[i], Mu[i])
+        frac = abs(e0[i]) / side
+        if not (0.0 < frac < 1.0) or frac <= r_min:
+            continue  # outside (reported above) or never reached by the envelope
+        t_star = -math.log((frac - r_min) / (1.0 - r_min)) / l[i]
+        rate = side * l[i] * (1.0 - r_min) * math.exp(-l[i] * t_star)
+        checks.append(Check("initial-slack", ch, t_star >= min_slack_s,
+                            f"the envelope reaches e(0) = {e0[i]:g} after {t_star:.3g} s and then closes at "
+                            f"{rate:.3g} per s (units of the channel): the loop must already move the error that fast",
+                            "warning"))
     t = np.linspace(0.0, float(duration_s), int(n_samples))
     fd = np.array([f_d(float(tt)) for tt in t])
     rf = rho_fn(t, Ml[0], Mu[0], ri[0], l[0])

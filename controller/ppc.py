@@ -873,9 +873,10 @@ class PPCState:
         return Breach(float(self.vec[_S_BT]), _channel_name(code, self.n, self.n_joints), float(self.vec[_S_BVAL]))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Telemetry:
-    """What one step reports. Arrays are read-only views.
+    """What one step reports (a plain record, not frozen: it is built at every step and frozen
+    dataclasses cost ~0.3 us per field to construct). Arrays are read-only views.
 
     t_s : s. e, rho, xi, eps : (6,) eqs. (8), (12), (14), (13) in the order (f, y, z, o1, o2, o3)
     (eps is evaluated on xi pulled just inside its set, so it stays finite after a breach).

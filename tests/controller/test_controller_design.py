@@ -221,3 +221,11 @@ def test_params_from_settings_for_both_modes():
     st = s.model_copy(update={"robot": "tank", "n_zeta": 8})
     Pt, _ = ppc_params_from_settings(st, np.full(8, 10.0), stiffness_bound_Npm=250.0)
     assert Pt.n == 8 and Pt.vehicle_dofs == (0, 1, 2, 5)
+
+
+def test_initial_slack_warning():
+    rep = table4_report()
+    (c,) = rep.find("initial-slack", "f")
+    # 3.9 rho_f(t*) = 3.5: t* = -ln((3.5/3.9 - 0.1026)/0.8974)/2 = 0.060 s, then 3.9 * 2 * 0.8974 e^{-2 t*}
+    assert not c.ok and c.severity == "warning" and "0.0607 s" in c.detail and "6.2" in c.detail
+    assert rep.find("initial-slack", "y")[0].ok  # 0.05 of 0.2: 0.69 s
