@@ -35,6 +35,8 @@ __all__ = [
     "epsilon_zeta",
     "R_zeta",
     "in_domain",
+    "e_o",
+    "L",
 ]
 
 
@@ -197,3 +199,8 @@ def in_domain(xi, M_lower, M_upper):
     """True where -M_lower < xi < M_upper (the open set Omega_xi of the proof)."""
     xi = np.asarray(xi, dtype=np.float64)
     return (xi > -np.asarray(M_lower, dtype=np.float64)) & (xi < np.asarray(M_upper, dtype=np.float64))
+
+
+#: Short names of the paper's symbols: e_o of eq. (8c) and L of eq. (10).
+e_o = orientation_error
+L = L_matrix
