@@ -132,7 +132,8 @@ def _send_series(rec: rr.RecordingStream, run: RunData, dims: RunDims) -> None:
 
     for i, dof in enumerate(dims.dofs, start=1):
         rho = col(f"rho_zeta_{i}")
-        _series(rec, f"velocity/{i}/e", idx, col(f"e_zeta_{i}"), f"e_zeta_{i} {dof} ({velocity_unit(dof)})", RED)
+        _series(rec, f"velocity/{i}/e", idx, col(f"e_zeta_{i}"),
+                f"e_zeta_{i} {dof} ({velocity_unit(dof)})", RED)
         _series(rec, f"velocity/{i}/lo", idx, -rho, f"-rho_zeta_{i}", GREY)
         _series(rec, f"velocity/{i}/hi", idx, rho, f"rho_zeta_{i}", GREY)
         _series(rec, f"effort/tau_{i}", idx, col(f"tau_{i}"), f"tau_{i} {dof} ({effort_unit(dof)})",

@@ -313,12 +313,13 @@ def _focus(ax, ref: tuple[float, float] | None, data: tuple[float, float] | None
     span = max(ref[1] - ref[0], 1e-12)
     lo, hi = ref[0] - 0.08 * span, ref[1] + 0.08 * span
     if data is not None:
-        far_lo, far_hi = ref[0] - 1.0 * span, ref[1] + 1.0 * span
+        far_lo, far_hi = ref[0] - 2.0 * span, ref[1] + 2.0 * span
         clipped = data[0] < far_lo or data[1] > far_hi
         lo = max(min(lo, data[0] - 0.03 * span), far_lo)
         hi = min(max(hi, data[1] + 0.03 * span), far_hi)
         if clipped:
-            ax.text(0.01, 0.02, f"off scale: data spans [{data[0]:.3g}, {data[1]:.3g}] {unit}",
+            u = "" if unit == "-" else f" {unit}"
+            ax.text(0.01, 0.02, f"off scale: data spans [{data[0]:.3g}, {data[1]:.3g}]{u}",
                     transform=ax.transAxes, fontsize=8, color=DARK_RED, va="bottom")
     ax.set_ylim(lo, hi)
 
@@ -341,7 +342,8 @@ def _title(run: RunData, what: str) -> str:
     return what + tag
 
 
-def _draw_path(ax, run: RunData) -> None:
+def draw_path(ax, run: RunData) -> None:
+    """The tool's path (y_e, z_e, red) against the desired (y_d, z_d, green); z down, equal scale."""
     C = run.columns
     ye, ze, yd, zd = (np.asarray(C[k], float) for k in ("y_e_m", "z_e_m", "y_d_m", "z_d_m"))
     i = stride_indices(len(ye), 2 * MAX_POINTS)
@@ -357,7 +359,9 @@ def _draw_path(ax, run: RunData) -> None:
     ax.legend(loc="best")
 
 
-def _draw_force(ax, run: RunData, marks, legend_cols: int = 5) -> None:
+def draw_force(ax, run: RunData, marks, legend_cols: int = 5) -> None:
+    """f (red) and f_d (green), the eq. 11 band f_d + [lo_f, hi_f] (grey), f_min and f_max
+    (dashed dark red), a dotted marker at each breach of ``marks`` [(t_s, channel)]."""
     C = run.columns
     t = np.asarray(C["t_s"], float)
     f, fd = np.asarray(C["f_N"], float), np.asarray(C["f_d_N"], float)
@@ -367,9 +371,11 @@ def _draw_force(ax, run: RunData, marks, legend_cols: int = 5) -> None:
     _line(ax, t, fd, color=GREEN, lw=2.0, label="f_d (desired)", zorder=3)
     _line(ax, t, f, color=RED, lw=1.2, label="f (true)", zorder=4)
     limits = [v for v in (fmin, fmax) if v is not None and np.isfinite(v)]
+    label = "f_min, f_max (limits)"
     for v, name in ((fmin, "f_min"), (fmax, "f_max")):
         if v is not None and np.isfinite(v):
-            ax.axhline(v, color=DARK_RED, ls="--", lw=1.4, label=name, zorder=2)
+            ax.axhline(v, color=DARK_RED, ls="--", lw=1.4, label=label, gid=name, zorder=2)
+            label = "_nolegend_"  # one legend entry for both
     _mark_breaches(ax, marks)
     _focus(ax, _finite_range(lo, hi, fd, limits), _finite_range(f), "N")
     if len(t):
@@ -380,7 +386,7 @@ def _draw_force(ax, run: RunData, marks, legend_cols: int = 5) -> None:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=legend_cols, frameon=False)
 
 
-def _draw_bounded(ax, t, e, lo, hi, unit: str) -> None:
+def draw_bounded(ax, t, e, lo, hi, unit: str) -> None:
     """An error (blue) in its band: shaded, bounds as red lines (the paper's figs. 6-7)."""
     _band(ax, t, lo, hi, color=RED, alpha=0.08, lw=0, zorder=1)
     i = stride_indices(len(t), MAX_POINTS // 2)  # the bounds are smooth
@@ -393,7 +399,8 @@ def _draw_bounded(ax, t, e, lo, hi, unit: str) -> None:
         ax.set_xlim(t[0], t[-1])
 
 
-def _draw_efforts(ax, run: RunData, dims: RunDims) -> None:
+def draw_efforts(ax, run: RunData, dims: RunDims) -> None:
+    """Every tau_i against time, labelled with its DoF and unit."""
     import matplotlib as mpl
 
     C = run.columns
@@ -431,7 +438,9 @@ def _spans(t: np.ndarray, mask: np.ndarray, max_buckets: int = 4000) -> list[tup
     return [(float(starts_t[a]), max(float(ends_t[z] - starts_t[a]), min_w)) for a, z in zip(on, off)]
 
 
-def _draw_timeline(ax, run: RunData, dims: RunDims, marks) -> None:
+def draw_timeline(ax, run: RunData, dims: RunDims, marks) -> None:
+    """One row per level-I channel (and level II, the breach flag, the mode): red where the
+    logged error is not strictly inside its band."""
     C = run.columns
     t = np.asarray(C["t_s"], float)
     rows = [(f"e_{c}", _outside(run, c)) for c in CHANNELS]
@@ -470,7 +479,7 @@ def _draw_timeline(ax, run: RunData, dims: RunDims, marks) -> None:
 def fig4_path(run: RunData, path: Path) -> Path:
     fig = _figure(FIGSIZE["fig4_path"])
     ax = fig.add_subplot()
-    _draw_path(ax, run)
+    draw_path(ax, run)
     ax.set_title(_title(run, "Fig. 4: the tool's path on the panel"))
     return _save(fig, path)
 
@@ -478,7 +487,7 @@ def fig4_path(run: RunData, path: Path) -> Path:
 def fig5_force(run: RunData, path: Path) -> Path:
     fig = _figure(FIGSIZE["fig5_force"])
     ax = fig.add_subplot()
-    _draw_force(ax, run, breaches(run))
+    draw_force(ax, run, breaches(run))
     ax.set_title(_title(run, "Fig. 5: contact force and its prescribed envelope"))
     return _save(fig, path)
 
@@ -491,16 +500,16 @@ def fig6_errors(run: RunData, path: Path) -> Path:
     axes = fig.subplots(3, 2, sharex=True)
     for ax, c in zip(axes.ravel(), CHANNELS):
         unit = CHANNEL_UNITS[c]
-        _draw_bounded(ax, t, C[f"e_{c}"], C[f"lo_{c}"], C[f"hi_{c}"], unit)
+        draw_bounded(ax, t, C[f"e_{c}"], C[f"lo_{c}"], C[f"hi_{c}"], unit)
         _mark_breaches(ax, marks, label_channel=c)
         ax.set_title(f"e_{c} ({CHANNEL_TITLES[c]})")
         ax.set_ylabel(f"e_{c} ({unit})")
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    axes[0, 0].legend(handles=[
-        _proxy(BLUE, "error e (true, eq. 8)"), _proxy(RED, "bounds -M_lower rho, M_upper rho (eq. 11)")],
-        loc="lower right")
     fig.suptitle(_title(run, "Fig. 6: level-I errors and their envelopes"))
+    fig.legend(handles=[_proxy(BLUE, "error e_i (true, eq. 8)"),
+                        _proxy(RED, "bounds -M_lower,i rho_i and M_upper,i rho_i (eq. 11)")],
+               loc="outside lower center", ncol=2, frameon=False)
     return _save(fig, path)
 
 
@@ -531,7 +540,7 @@ def fig7_velocity(run: RunData, path: Path) -> Path:
         dof = dims.dofs[i]
         unit = velocity_unit(dof)
         r = np.asarray(C[f"rho_zeta_{i + 1}"], float)
-        _draw_bounded(ax, t, C[f"e_zeta_{i + 1}"], -r, r, unit)
+        draw_bounded(ax, t, C[f"e_zeta_{i + 1}"], -r, r, unit)
         _mark_breaches(ax, marks, label_channel=f"zeta_{i + 1}")
         ax.set_title(f"{dof}: e_zeta_{i + 1}", fontsize=11, loc="left")
         ax.set_ylabel(unit)
@@ -541,6 +550,8 @@ def fig7_velocity(run: RunData, path: Path) -> Path:
         axes[-2, 1].tick_params(labelbottom=True)
         axes[-2, 1].set_xlabel("t (s)")
     fig.suptitle(_title(run, "Fig. 7: level-II velocity errors e_zeta and ±rho_zeta"))
+    fig.legend(handles=[_proxy(BLUE, "e_zeta_i (eq. 19)"), _proxy(RED, "±rho_zeta_i (eq. 20)")],
+               loc="outside lower center", ncol=2, frameon=False)
     return _save(fig, path)
 
 
@@ -549,13 +560,13 @@ def overview(run: RunData, path: Path) -> Path:
     marks = breaches(run)
     fig = _figure(FIGSIZE["overview"])
     (a, b), (c, d) = fig.subplots(2, 2, gridspec_kw={"width_ratios": [1, 1.6]})
-    _draw_path(a, run)
+    draw_path(a, run)
     a.set_title("tool path on the panel")
-    _draw_force(b, run, marks, legend_cols=3)
+    draw_force(b, run, marks, legend_cols=3)
     b.set_title("contact force in its envelope")
-    _draw_efforts(c, run, dims)
+    draw_efforts(c, run, dims)
     c.set_title("generalised forces tau")
-    _draw_timeline(d, run, dims, marks)
+    draw_timeline(d, run, dims, marks)
     if not d.get_title():
         d.set_title("envelope timeline")
     fig.suptitle(_title(run, "Run overview"), fontsize=14)

@@ -97,6 +97,14 @@ def test_one_recording_and_one_blueprint_for_the_application(rrd):
     assert recs[0].application_id == "uvms" and bps[0].application_id == "uvms"
 
 
+def test_the_file_is_complete_when_write_recording_returns(rrd_path):
+    """The sink is closed (footer and manifest written): the indexed reader opens it without a
+    whole-file scan, and sees the same entities as the streaming one."""
+    store = rr.chunk.RrdReader(rrd_path).store()
+    assert len(store) > 75
+    assert "/force/f_N:Scalars:scalars" in str(store.schema())
+
+
 def test_application_id_is_passed_through(run, tmp_path):
     p = write_recording(synthetic_run(duration_s=0.5), tmp_path / "x.rrd", application_id="uvms-test")
     assert rr.chunk.RrdReader(p).recordings()[0].application_id == "uvms-test"

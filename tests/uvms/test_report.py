@@ -276,3 +276,105 @@ def test_report_module_keeps_matplotlib_out_of_its_import():
     code = "import sys, uvms.report; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# --------------------------------------------------------------------------------------------
+# what is on the axes (the pixels above say something is drawn; these say it is the right thing)
+# --------------------------------------------------------------------------------------------
+
+
+def _axes():
+    from matplotlib.figure import Figure
+
+    return Figure().add_subplot()
+
+
+def _rgb(c):
+    from matplotlib.colors import to_rgb
+
+    return to_rgb(c)
+
+
+def test_path_axes_point_z_down_at_equal_scale(run):
+    from uvms.report import draw_path
+
+    ax = _axes()
+    draw_path(ax, run)
+    assert ax.yaxis_inverted() and not ax.xaxis_inverted()
+    assert ax.get_aspect() == 1.0
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    assert _rgb(lines["tool (y_e, z_e)"].get_color()) == _rgb("#d62728")
+    assert _rgb(lines["desired (y_d, z_d)"].get_color()) == _rgb("#2ca02c")
+    np.testing.assert_array_equal(lines["tool (y_e, z_e)"].get_ydata()[[0, -1]],
+                                  run.columns["z_e_m"][[0, -1]])
+    assert "down" in ax.get_ylabel() and "(m" in ax.get_xlabel()
+
+
+def test_force_axes_band_limits_and_breach_marker(run):
+    from matplotlib.collections import PolyCollection
+
+    from uvms.report import draw_force
+
+    ax = _axes()
+    draw_force(ax, run, breaches(run))
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    assert _rgb(lines["f (true)"].get_color()) == _rgb("#d62728")
+    assert _rgb(lines["f_d (desired)"].get_color()) == _rgb("#2ca02c")
+    assert len(lines["f (true)"].get_xdata()) <= 5002          # decimated
+    limits = {ln.get_gid(): ln for ln in ax.get_lines() if ln.get_gid()}
+    assert limits["f_min"].get_ydata()[0] == 0.1 and limits["f_max"].get_ydata()[0] == 5.0
+    assert limits["f_min"].get_linestyle() == "--" and _rgb(limits["f_max"].get_color()) == _rgb("#8b0000")
+    assert [t.get_text() for t in ax.get_legend().get_texts()].count("f_min, f_max (limits)") == 1
+    vlines = [ln for ln in ax.get_lines() if np.all(np.asarray(ln.get_xdata()) == BREACH_T_S)]
+    assert len(vlines) == 1
+    assert any("breach: z" in t.get_text() for t in ax.texts)
+    band = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(band) == 1
+    y = band[0].get_paths()[0].vertices[:, 1]
+    lo = run.columns["f_d_N"] + run.columns["lo_f"]
+    hi = run.columns["f_d_N"] + run.columns["hi_f"]
+    assert y.min() == pytest.approx(lo.min()) and y.max() == pytest.approx(hi.max())
+    assert ax.get_ylabel() == "contact force (N)" and ax.get_xlabel() == "t (s)"
+
+
+def test_timeline_marks_the_breached_channel_only(run):
+    from uvms.report import draw_timeline
+
+    ax = _axes()
+    draw_timeline(ax, run, run_dims(run), breaches(run))
+    labels = [t.get_text() for t in ax.get_yticklabels()]
+    assert labels[:6] == [f"e_{c}" for c in CHANNELS]
+    rows = {}
+    for coll in ax.collections:               # broken_barh: one collection per row
+        ys = {round(p.vertices[:, 1].mean()) for p in coll.get_paths()}
+        assert len(ys) == 1
+        rows[labels[ys.pop()]] = [p.vertices[:, 0].min() for p in coll.get_paths()]
+    assert set(rows) == {"e_z", "breach flag", "not tracking"}
+    assert rows["e_z"] == [pytest.approx(BREACH_T_S)]
+    # the 20 ms excursion is drawn at least 0.4 % of the 20 s axis wide, to stay visible
+    (ez,) = [c for c in ax.collections
+             if round(c.get_paths()[0].vertices[:, 1].mean()) == labels.index("e_z")]
+    x = ez.get_paths()[0].vertices[:, 0]
+    assert x.max() - x.min() == pytest.approx(0.08)
+    assert "first breach: z at t = 12.000 s" in ax.get_title()
+
+
+def test_a_one_sample_excursion_survives_into_the_plotted_line():
+    from uvms.report import draw_bounded
+
+    t = np.arange(60_001) * 1e-3
+    e = 0.01 * np.sin(t)
+    e[31_337] = 0.3                               # one sample out of a +-0.1 band
+    ax = _axes()
+    draw_bounded(ax, t, e, np.full_like(t, -0.1), np.full_like(t, 0.1), "m")
+    err = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2 and
+           _rgb(ln.get_color()) == _rgb("#1f77b4")]
+    assert len(err) == 1 and len(err[0].get_xdata()) <= 5002
+    assert np.max(err[0].get_ydata()) == 0.3
+    assert ax.get_ylim()[1] > 0.3 and not ax.texts  # and the axes show it
+    # far outside (a blown-up breach): the band stays readable, the axes say the data is off scale
+    e[31_337] = 50.0
+    ax = _axes()
+    draw_bounded(ax, t, e, np.full_like(t, -0.1), np.full_like(t, 0.1), "m")
+    assert ax.get_ylim()[1] < 1.0
+    assert [x.get_text() for x in ax.texts] == ["off scale: data spans [-0.01, 50] m"]
