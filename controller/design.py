@@ -57,6 +57,7 @@ __all__ = [
     "task_shares",
     "ppc_params_from_settings",
     "PAPER_STIFFNESS_BOUND_NPM",
+    "default_stiffness_bound",
 ]
 
 _XI_SS = 0.5
@@ -73,6 +74,17 @@ def contact_stiffness_bound(stiffness: float, exponent: float, f_max_N: float) -
 
 #: The paper's panel, f = 300 chi^2, up to f_max = 5 N: 2 sqrt(300 * 5) = 77.5 N/m.
 PAPER_STIFFNESS_BOUND_NPM = contact_stiffness_bound(300.0, 2.0, 5.0)
+
+
+def default_stiffness_bound(preset: str) -> float:
+    """The designer's stiffness bound (N/m) for the built-in rigs: paper-auv pushes on the paper's
+    panel (f = 300 chi^2 up to 5 N: 77.5 N/m, section 4.1); the tank rig's compliance is its
+    spring end-effector (section 4.2.1), taken as a 250 N/m linear spring."""
+    if preset == "paper-auv":
+        return PAPER_STIFFNESS_BOUND_NPM
+    if preset == "tank":
+        return 250.0
+    raise ValueError(f"unknown robot preset {preset!r}")
 
 
 #: Link masses of the paper's arm, table 3 (kg).
@@ -510,7 +522,7 @@ def ppc_params_from_settings(
     settings,
     tau_max: Sequence[float],
     *,
-    stiffness_bound_Npm: float,
+    stiffness_bound_Npm: float | None = None,
     inertia_lower: Sequence[float] | None = None,
     load_bound: Sequence[float] | None = None,
     actuator_lag_s: Sequence[float] | None = None,
@@ -527,10 +539,10 @@ def ppc_params_from_settings(
 ) -> tuple[PPCParams, GainDesign | None]:
     """PPCParams for a ``controller.config.ControllerSettings`` (mode "paper" or "hardened").
 
-    stiffness_bound_Npm (required): an upper bound of df/dchi over the force range, the designer's
-    knowledge of the panel (``contact_stiffness_bound``; 77.5 N/m for the paper's 300 chi^2 up to
-    5 N, 250 N/m for the tank's linear spring). A bound that is too low makes the force loop
-    faster than designed (we saw the tank oscillate with the paper's bound).
+    stiffness_bound_Npm: an upper bound of df/dchi over the force range, the designer's knowledge
+    of the panel (``contact_stiffness_bound``). None takes ``default_stiffness_bound(robot)``
+    (77.5 N/m for paper-auv, 250 N/m for tank): pass the bound of *your* panel, since one that is
+    too low makes the force loop faster than designed (the tank oscillated with the paper's bound).
 
     paper: gains "auto" are the paper's k_i = 0.2, K_zeta = 2; rho_zeta0 "auto" = 1.0 (section 4.1)
     and rho_zeta_inf "auto" = rho_zeta0 (the paper gives no other value); no filters.
@@ -547,6 +559,8 @@ def ppc_params_from_settings(
         kin = kin or k0
         vehicle_dofs = vehicle_dofs or v0
     n = len(vehicle_dofs) + kin.n_joints
+    if stiffness_bound_Npm is None:
+        stiffness_bound_Npm = default_stiffness_bound(settings.robot)
     envs = (perf.force, perf.position, perf.position, perf.orientation, perf.orientation, perf.orientation)
     Ml = np.array([e.M_lower for e in envs])
     Mu = np.array([e.M_upper for e in envs])

@@ -219,8 +219,11 @@ def test_params_from_settings_for_both_modes():
     np.testing.assert_allclose(Pp.rho_zeta0, 1.0)
     assert Pp.force_filter_hz == 0.0 and Pp.velocity_filter_hz == 0.0
     st = s.model_copy(update={"robot": "tank", "n_zeta": 8})
-    Pt, _ = ppc_params_from_settings(st, np.full(8, 10.0), stiffness_bound_Npm=250.0)
+    Pt, dt_ = ppc_params_from_settings(st, np.full(8, 10.0), stiffness_bound_Npm=250.0)
     assert Pt.n == 8 and Pt.vehicle_dofs == (0, 1, 2, 5)
+    Pt2, dt2 = ppc_params_from_settings(st, np.full(8, 10.0))  # the tank's default bound is 250 N/m
+    np.testing.assert_allclose(Pt2.k, Pt.k)
+    np.testing.assert_allclose(dt2.dPhi[0], 250.0)
 
 
 def test_initial_slack_warning():
