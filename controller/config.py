@@ -533,6 +533,11 @@ class ControllerConfig(_Section):
     velocity_filter_hz: Positive = 30.0  # type: ignore[valid-type]
     """Cut-off of the low-pass filter on the measured velocities, Hz; > 0. Default 30."""
 
+    stiffness_bound_Npm: Union[Literal["auto"], Positive] = "auto"  # type: ignore[valid-type]
+    """An upper bound of the panel's stiffness df/dchi over the force range, N/m, used by the gain
+    design (model-free is not bound-free: Remark 2). "auto" takes the rig's documented panel
+    (77.5 N/m for paper-auv: f = 300 chi^2 up to 5 N; 250 N/m for tank). Default "auto"."""
+
     breach_action: BreachAction = "retract"
     """What the controller does when a normalised error reaches its bound: "hold" (keep station,
     zero the interaction), "retract" (back away from the panel) or "disarm" (zero effort).

@@ -408,7 +408,9 @@ def check_feasibility(
     * ``contact-floor``: inf_t (f_d(t) - M_lower rho_f(t)) > force_min_N over [0, duration_s].
     * ``force-ceiling``: sup_t (f_d(t) + M_upper rho_f(t)) < force_max_N.
       Both are strict (section 3); an equality up to rounding is reported as a violation
-      (table 4 sits exactly on both at t = 0, DESIGN finding 8).
+      (table 4 sits exactly on both at t = 0, DESIGN finding 8). When the equality holds only at
+      t = 0 the check fails with severity "warning": eq. 11 being strict, f(t) still stays strictly
+      inside (f_min, f_max) for all t, so the run is allowed, and the report says so.
     * ``velocity-envelope-start`` (each DoF): rho_zeta_i(0) > |e_zeta_i(0)| (eq. 20).
     * ``orientation-range``: the initial relative rotation below 90 deg (L of eq. 10 full rank).
     * ``sampling`` (each channel, if k and the stiffness bound are given): the linearised pole at
@@ -446,22 +448,32 @@ def check_feasibility(
     low = fd - Ml[0] * rf
     high = fd + Mu[0] * rf
     i_lo, i_hi = int(np.argmin(low)), int(np.argmax(high))
+    touch = ("; the equality holds only at t = 0, where the force envelope starts (rho_f(0) = 1), and "
+             "strictly after it: since eq. 11 is strict, f(t) stays strictly inside (f_min, f_max) for every "
+             "t >= 0 all the same, so this is reported as a warning (DESIGN finding 8); give M a hair of "
+             "margin for a strict design")
     ok = _strictly_greater(low[i_lo], force_min_N)
     eq = abs(low[i_lo] - force_min_N) <= 1e-9 * max(1.0, force_min_N)
+    only_t0 = eq and i_lo == 0 and bool(np.all(low[1:] - force_min_N > 1e-12))
     checks.append(Check(
         "contact-floor", "f", ok,
         f"inf_t (f_d - M_lower rho_f) = {low[i_lo]:.6g} N at t = {t[i_lo]:g} s "
         + ("== f_min: equality violates the strict inequality of section 3" if eq else
            (f"> f_min = {force_min_N:g} N" if ok else f"<= f_min = {force_min_N:g} N"))
-        + ("" if ok else f"; e.g. M_lower < {(fd[i_lo] - force_min_N) / rf[i_lo]:.6g} or f_min < {low[i_lo]:.6g}")))
+        + (touch if only_t0 else "")
+        + ("" if ok else f"; e.g. M_lower < {(fd[i_lo] - force_min_N) / rf[i_lo]:.6g} or f_min < {low[i_lo]:.6g}"),
+        "warning" if only_t0 else "error"))
     ok = _strictly_greater(force_max_N, high[i_hi])
     eq = abs(high[i_hi] - force_max_N) <= 1e-9 * max(1.0, force_max_N)
+    only_t0 = eq and i_hi == 0 and bool(np.all(force_max_N - high[1:] > 1e-12))
     checks.append(Check(
         "force-ceiling", "f", ok,
         f"sup_t (f_d + M_upper rho_f) = {high[i_hi]:.6g} N at t = {t[i_hi]:g} s "
         + ("== f_max: equality violates the strict inequality of section 3" if eq else
            (f"< f_max = {force_max_N:g} N" if ok else f">= f_max = {force_max_N:g} N"))
-        + ("" if ok else f"; e.g. M_upper < {(force_max_N - fd[i_hi]) / rf[i_hi]:.6g} or f_max > {high[i_hi]:.6g}")))
+        + (touch if only_t0 else "")
+        + ("" if ok else f"; e.g. M_upper < {(force_max_N - fd[i_hi]) / rf[i_hi]:.6g} or f_max > {high[i_hi]:.6g}"),
+        "warning" if only_t0 else "error"))
     if e_zeta0 is not None and rho_zeta0 is not None:
         ez = np.abs(np.asarray(e_zeta0, dtype=float))
         r0 = np.broadcast_to(np.asarray(rho_zeta0, dtype=float), ez.shape)

@@ -69,9 +69,11 @@ def build_controller(scenario, plant: PlantSetup) -> ControllerSetup:
     kin, vd = robot_description(scenario.robot.preset)
     tau_max = controller_tau_max(plant.model, vd)
     mode = scenario.controller.mode
+    sb = scenario.controller.stiffness_bound_Npm
+    bound = None if sb == "auto" else float(sb)
     if mode in ("paper", "hardened"):
         params, _ = ppc_params_from_settings(scenario.controller_settings(), tau_max, kin=kin,
-                                             vehicle_dofs=vd)
+                                             vehicle_dofs=vd, stiffness_bound_Npm=bound)
         return ppc_controller(params)
     from uvms.baselines_setup import baseline_controller  # noqa: PLC0415 (only when asked)
 

@@ -134,7 +134,13 @@ def test_table4_sits_on_its_boundary_and_the_report_says_so():
     (ceil,) = rep.find("force-ceiling")
     assert not floor.ok and "equality" in floor.detail and "t = 0 s" in floor.detail
     assert not ceil.ok and "equality" in ceil.detail
-    assert not rep.ok and floor in rep.violations
+    # the touch is at t = 0 only: flagged, with the reason, as a warning that does not refuse the run
+    assert floor.severity == ceil.severity == "warning" and "only at t = 0" in floor.detail
+    assert rep.ok and floor in rep.warnings and ceil in rep.warnings
+    # a floor that the envelope crosses later (a force reference dipping below) is an error
+    dip = table4_report(f_d=lambda t: 4.0 - 3.5 * math.sin(min(t, math.pi / 2)))
+    (floor_dip,) = dip.find("contact-floor")
+    assert not floor_dip.ok and floor_dip.severity == "error" and not dip.ok
     # strictly inside with a slightly smaller M_lower / M_upper
     ok = table4_report(M_lower=np.r_[3.85, ML[1:]], M_upper=np.r_[0.95, MU[1:]])
     assert ok.find("contact-floor")[0].ok and ok.find("force-ceiling")[0].ok
@@ -197,7 +203,7 @@ def test_designed_gains_pass_the_sampling_check():
     rep = table4_report(k=g.k, stiffness_bound_Npm=PAPER_STIFFNESS_BOUND_NPM)
     for c in rep.find("sampling"):
         assert c.ok, c
-    assert "FAIL" in str(rep)  # the table-4 boundary is still reported
+    assert "[warn] contact-floor" in str(rep)  # the table-4 boundary is still reported
 
 
 # ---- settings -> params -----------------------------------------------------------------------
