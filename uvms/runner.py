@@ -75,9 +75,22 @@ def build_controller(scenario, plant: PlantSetup) -> ControllerSetup:
         params, _ = ppc_params_from_settings(scenario.controller_settings(), tau_max, kin=kin,
                                              vehicle_dofs=vd, stiffness_bound_Npm=bound)
         return ppc_controller(params)
-    from uvms.baselines_setup import baseline_controller  # noqa: PLC0415 (only when asked)
+    # baselines: the hardened design's bandwidths, filters and inner loop, a classical outer law
+    from uvms.controller.baselines import baseline_init, baseline_params_from_ppc, baseline_step
+    from uvms.controller.design import default_stiffness_bound
 
-    return baseline_controller(scenario, kin, vd, tau_max)
+    settings = scenario.controller_settings()
+    hard = settings.model_copy(update={"controller": settings.controller.model_copy(
+        update={"mode": "hardened"})})
+    params, _ = ppc_params_from_settings(hard, tau_max, kin=kin, vehicle_dofs=vd,
+                                         stiffness_bound_Npm=bound)
+    kind = "pi" if mode == "baseline-pi" else "impedance"
+    bp = baseline_params_from_ppc(params, kind, bound if bound is not None
+                                  else default_stiffness_bound(scenario.robot.preset))
+    return ControllerSetup(mode=mode, params=params,
+                           init=lambda inp, ref: baseline_init(bp, inp, ref),
+                           step=lambda st, inp, ref: baseline_step(bp, st, inp, ref),
+                           vehicle_dofs=tuple(vd))
 
 
 def prepare(scenario) -> Prepared:
