@@ -104,3 +104,67 @@ def bench_sim(scenario, seconds: float = 20.0) -> dict:
         "python": platform.python_version(),
         "machine": platform.machine(),
     }
+
+
+def bench_controller(scenario, steps: int = 10000) -> dict:
+    """p50/p99 of one full controller step (kinematics, Jacobian, both levels) over ``steps``
+    steps, on inputs recorded from the scenario's own closed loop (so the law sees realistic,
+    varying measurements), plus the wall time of an 80 s closed-loop run of the scenario."""
+    import numba
+
+    from uvms.rundata import column_names  # noqa: F401  (import cost outside the timing)
+    from uvms.runner import prepare
+    from uvms.scenario import with_overrides
+    from uvms.sim.plant import plant_step, true_signals
+    from uvms.sim.sensors import measure
+    from uvms.controller.ppc import ControllerInput
+    from uvms.controller.references import compile_reference
+
+    prep = prepare(scenario)
+    plant, ctrl = prep.plant, prep.controller
+    rng = prep.rng
+    ref_fn = compile_reference(scenario.reference)
+    st, sst = plant.state0, plant.sensor_state0
+    inputs, refs = [], []
+    cst = None
+    # record `steps` samples of the real loop, then time the controller alone on them
+    for _ in range(steps):
+        true = true_signals(plant.model, st)
+        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst,
+                            plant.control_period_s, rng)
+        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle,
+                              meas.nu_body, meas.q_joints_rad, meas.qd_joints_radps,
+                              meas.f_meas_N)
+        ref = ref_fn(st.t_s)
+        if cst is None:
+            cst = ctrl.init(inp, ref)
+        tau, _, cst = ctrl.step(cst, inp, ref)
+        inputs.append(inp)
+        refs.append(ref)
+        st = plant_step(plant.model, st, tau, plant.step, plant.current, rng)
+    cst = ctrl.init(inputs[0], refs[0])
+    lat = np.empty(steps)
+    for k in range(steps):
+        t1 = time.perf_counter()
+        _, _, cst = ctrl.step(cst, inputs[k], refs[k])
+        lat[k] = time.perf_counter() - t1
+    # the 80 s closed loop of the issue's goal (no recording: the loop alone)
+    from uvms.loop import run_closed_loop
+
+    s80 = with_overrides(scenario, {"duration_s": 80.0})
+    p80 = prepare(s80)
+    t1 = time.perf_counter()
+    run = run_closed_loop(p80.plant, p80.controller, s80, p80.rng)
+    wall80 = time.perf_counter() - t1
+    return {
+        "bench": "controller",
+        "scenario": scenario.name,
+        "mode": ctrl.mode,
+        "n_zeta": len(ctrl.vehicle_dofs) + plant.model.n_joints,
+        "steps": steps,
+        "step": _percentiles_us(lat),
+        "closed_loop_80s": {"wall_s": round(wall80, 2), "real_time_factor": round(80.0 / wall80, 1),
+                            "samples": run.n_samples, "breaches": len(run.events)},
+        "numba": numba.__version__,
+        "python": platform.python_version(),
+    }

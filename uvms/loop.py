@@ -73,7 +73,6 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
     period = plant.control_period_s
     n_samples = int(round(scenario.duration_s / period)) + 1
     names = column_names(n_zeta, n_j, model.n_thrusters)
-    data = np.full((n_samples, len(names)), np.nan)
     col = {c: i for i, c in enumerate(names)}
     ref_fn = compile_reference(scenario.reference)
     prm = controller.params
@@ -88,21 +87,9 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
     cst = None
     n_breach = 0
     wall0 = time.perf_counter()
-    i_e = col["e_f"]
-    i_rho = col["rho_f"]
-    i_lo = col["lo_f"]
-    i_hi = col["hi_f"]
-    i_xi = col["xi_f"]
-    i_ez = col["e_zeta_1"]
-    i_rz = col["rho_zeta_1"]
-    i_tau = col["tau_1"]
-    i_thr = col["u_thr_1_N"]
-    i_q = col["q_1_rad"]
-    tau_plant = np.zeros(6 + n_j)
-    vd_idx = list(vd)
-    X = np.zeros((n_samples, model.n_state))
-    Rd = np.zeros((n_samples, 3, 3))
-    last = -1
+    # the hot path only keeps references (every array below is fresh per step); the columns
+    # are assembled after the loop in vectorised passes
+    xs, contacts, fmeas, tels, refs, taus, currents = [], [], [], [], [], [], []
     for k in range(n_samples):
         t = st.t_s
         true = true_signals(model, st)
@@ -113,63 +100,33 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
         if cst is None:
             cst = controller.init(inp, ref)
         tau, tel, cst = controller.step(cst, inp, ref)
-        row = data[k]
-        # raw truth now, the derived columns (eq. 8 orientation error, Euler angles) after the
-        # loop in one vectorised pass: the hot path stays lean
-        x = st.x
-        X[k] = x
-        Rd[k] = ref.R_world_desired
-        p_tool = st.contact[4:7]
-        f_true = float(st.contact[0])
-        row[col["t_s"]] = t
-        row[col["f_N"]] = f_true
-        row[col["f_meas_N"]] = meas.f_meas_N
-        row[col["f_filt_N"]] = tel.f_filt_N
-        row[col["f_d_N"]] = ref.f_d_N
-        row[col["x_e_m"]] = p_tool[0]
-        row[col["y_e_m"]] = p_tool[1]
-        row[col["z_e_m"]] = p_tool[2]
-        row[col["y_d_m"]] = ref.p_d_m[0]
-        row[col["z_d_m"]] = ref.p_d_m[1]
-        row[i_e] = f_true - ref.f_d_N
-        row[i_e + 1] = p_tool[1] - ref.p_d_m[0]
-        row[i_e + 2] = p_tool[2] - ref.p_d_m[1]
-        row[i_rho:i_rho + 6] = tel.rho
-        row[i_lo:i_lo + 6] = -Ml * tel.rho
-        row[i_hi:i_hi + 6] = Mu * tel.rho
-        row[i_xi:i_xi + 6] = tel.xi
-        row[i_ez:i_ez + n_zeta] = tel.e_zeta
-        row[i_rz:i_rz + n_zeta] = tel.rho_zeta
-        tau_plant[:] = tau
-        row[i_tau:i_tau + len(vd)] = tau[vd_idx]
-        row[i_tau + len(vd):i_tau + n_zeta] = tau[6:]
-        row[i_thr:i_thr + model.n_thrusters] = x[13 + 2 * n_j:]
-        row[col["x_v_m"]:col["x_v_m"] + 3] = x[0:3]
-        row[i_q:i_q + n_j] = x[7:7 + n_j]
-        vc, _ = current_world(t, plant.current, st.current)
-        row[col["v_cx_mps"]:col["v_cx_mps"] + 3] = vc
-        row[col["breach"]] = 1.0 if tel.breach else 0.0
-        row[col["mode"]] = 0.0 if tel.mode == "tracking" else 1.0
+        tau = np.array(tau, dtype=float)  # our own copy, whatever the controller reuses
+        xs.append(st.x)
+        contacts.append(st.contact)
+        fmeas.append(meas.f_meas_N)
+        tels.append(tel)
+        refs.append(ref)
+        taus.append(tau)
+        currents.append(st.current)
         if tel.new_breach:
             n_breach += 1
             events.append({"t_s": float(tel.breach_t_s), "kind": "breach",
                            "text": f"breach on {tel.breach_channel} (value {tel.breach_value:.4g}) "
                                    f"at t = {tel.breach_t_s:.3f} s: {prm.breach_action}"})
         if k % snap_every == 0:
-            Rw, pw, _ = body_frames(model, x)
+            _, pw, _ = body_frames(model, st.x)
             snaps_t.append(t)
-            snaps_frames.append(np.vstack([pw, p_tool[None, :]]))
-            snaps_q.append(x[3:7].copy())
-            snaps_thr.append(x[13 + 2 * n_j:].copy())
-        last = k
+            snaps_frames.append(np.vstack([pw, st.contact[None, 4:7]]))
+            snaps_q.append(st.x[3:7].copy())
+            snaps_thr.append(st.x[13 + 2 * n_j:].copy())
         if progress is not None and k % 2000 == 0:
             progress(t, n_breach, time.perf_counter() - wall0)
         if stop_on_breach and tel.breach:
             break
         if k < n_samples - 1:
-            st = plant_step(model, st, tau_plant, plant.step, plant.current, rng)
-    data = data[:last + 1]
-    _derived_columns(data, col, X[:last + 1], Rd[:last + 1], kin, n_j)
+            st = plant_step(model, st, tau, plant.step, plant.current, rng)
+    data = _assemble(col, len(xs), xs, contacts, fmeas, tels, refs, taus, currents, plant, Ml, Mu,
+                     vd, n_j, kin)
     wall = time.perf_counter() - wall0
     thr = model.params.thrusters
     geometry = {
@@ -192,6 +149,50 @@ def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
                    snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
                    snapshot_quat=np.asarray(snaps_q), snapshot_thrust_N=np.asarray(snaps_thr),
                    geometry=geometry, envelope=envelope, events=events, meta=meta)
+
+
+def _assemble(col, n, xs, contacts, fmeas, tels, refs, taus, currents, plant, Ml, Mu, vd, n_j,
+              kin) -> np.ndarray:
+    """The (n, n_columns) table of a run from the per-step records."""
+    data = np.full((n, len(col)), np.nan)
+    X = np.array(xs)
+    Cn = np.array(contacts)
+    n_zeta = len(vd) + n_j
+    C = lambda name: col[name]  # noqa: E731
+    t = np.array([r.t_s for r in refs])
+    data[:, C("t_s")] = t
+    data[:, C("f_N")] = Cn[:, 0]
+    data[:, C("f_meas_N")] = fmeas
+    data[:, C("f_filt_N")] = [tl.f_filt_N for tl in tels]
+    f_d = np.array([r.f_d_N for r in refs])
+    p_d = np.array([r.p_d_m for r in refs])
+    data[:, C("f_d_N")] = f_d
+    data[:, C("x_e_m"):C("x_e_m") + 3] = Cn[:, 4:7]
+    data[:, C("y_d_m")] = p_d[:, 0]
+    data[:, C("z_d_m")] = p_d[:, 1]
+    data[:, C("e_f")] = Cn[:, 0] - f_d
+    data[:, C("e_y")] = Cn[:, 5] - p_d[:, 0]
+    data[:, C("e_z")] = Cn[:, 6] - p_d[:, 1]
+    rho = np.array([tl.rho for tl in tels])
+    data[:, C("rho_f"):C("rho_f") + 6] = rho
+    data[:, C("lo_f"):C("lo_f") + 6] = -Ml * rho
+    data[:, C("hi_f"):C("hi_f") + 6] = Mu * rho
+    data[:, C("xi_f"):C("xi_f") + 6] = [tl.xi for tl in tels]
+    data[:, C("e_zeta_1"):C("e_zeta_1") + n_zeta] = [tl.e_zeta for tl in tels]
+    data[:, C("rho_zeta_1"):C("rho_zeta_1") + n_zeta] = [tl.rho_zeta for tl in tels]
+    tau = np.array(taus)
+    data[:, C("tau_1"):C("tau_1") + len(vd)] = tau[:, list(vd)]
+    data[:, C("tau_1") + len(vd):C("tau_1") + n_zeta] = tau[:, 6:]
+    n_thr = plant.model.n_thrusters
+    data[:, C("u_thr_1_N"):C("u_thr_1_N") + n_thr] = X[:, 13 + 2 * n_j:]
+    data[:, C("x_v_m"):C("x_v_m") + 3] = X[:, 0:3]
+    data[:, C("q_1_rad"):C("q_1_rad") + n_j] = X[:, 7:7 + n_j]
+    data[:, C("v_cx_mps"):C("v_cx_mps") + 3] = [current_world(tt, plant.current, cs)[0]
+                                                 for tt, cs in zip(t, currents)]
+    data[:, C("breach")] = [1.0 if tl.breach else 0.0 for tl in tels]
+    data[:, C("mode")] = [0.0 if tl.mode == "tracking" else 1.0 for tl in tels]
+    _derived_columns(data, col, X, np.array([r.R_world_desired for r in refs]), kin, n_j)
+    return data
 
 
 def _derived_columns(data, col, X, Rd, kin, n_j) -> None:
