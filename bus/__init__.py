@@ -1,0 +1,1 @@
+"""The bus: the typed message contract, its codec, key expressions and Zenoh session helpers."""
