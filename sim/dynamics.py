@@ -29,11 +29,12 @@ from numba import njit
 
 from uvms.sim.params import PlantParams
 from uvms.sim.spatial import (
-    apply_force_transpose,
-    apply_motion,
     congruence_add,
     cross_force_add,
-    cross_motion,
+    cross_motion_row,
+    force_to_parent_add,
+    force_to_parent_vec,
+    motion_to_child,
     spatial_inertia,
     transform_inertia,
 )
@@ -284,12 +285,12 @@ def forward_pass(x, n, dh, r_body_arm0, R_body_arm0, joint_S, E, p, Rw, pw, v, c
     sq = scr[24:30]
     tmp = scr[30:36]
     for i in range(1, n + 1):
-        apply_motion(E[i], p[i], v[i - 1], v[i])
+        motion_to_child(E, p, i, v, i - 1, v, i)
         for k in range(6):
             sq[k] = joint_S[i - 1, k] * qd[i - 1]
             v[i, k] += sq[k]
-        apply_motion(E[i], p[i], cacc[i - 1], cacc[i])
-        cross_motion(v[i], sq, tmp)
+        motion_to_child(E, p, i, cacc, i - 1, cacc, i)
+        cross_motion_row(v, i, sq, tmp)
         for k in range(6):
             cacc[i, k] += tmp[k]
         # world pose: R_w,i = R_w,i-1 E_i^T ; p_w,i = p_w,i-1 + R_w,i-1 p_i
@@ -328,7 +329,7 @@ def contact_force(pw_tool, vw_tool, scalars, out_world):
 
 
 @njit(cache=True)
-def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull_damping,
+def body_forces(i, n, Rw, v, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull_damping,
                 link_geom, link_drag, scalars, f_ext, h_fluid, scr):
     """External wrench on body i about its origin (in its frame) and the fluid's inertial term.
 
@@ -343,9 +344,9 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
     vcb = scr[3:6]
     acb = scr[6:9]
     for r in range(3):
-        gb[r] = Rwi[2, r]
-        vcb[r] = Rwi[0, r] * vc_w[0] + Rwi[1, r] * vc_w[1] + Rwi[2, r] * vc_w[2]
-        acb[r] = Rwi[0, r] * ac_w[0] + Rwi[1, r] * ac_w[1] + Rwi[2, r] * ac_w[2]
+        gb[r] = Rw[i, 2, r]
+        vcb[r] = Rw[i, 0, r] * vc_w[0] + Rw[i, 1, r] * vc_w[1] + Rw[i, 2, r] * vc_w[2]
+        acb[r] = Rw[i, 0, r] * ac_w[0] + Rw[i, 1, r] * ac_w[1] + Rw[i, 2, r] * ac_w[2]
     W = mass[i] * g
     Bf = rho * vol[i] * g
     # weight at CG (down), buoyancy at CB (up)
@@ -368,9 +369,9 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
     # the fluid twist [R^T a_c - w x R^T v_c; 0], which the added mass resists
     vr = h_fluid[6:12]
     for k in range(3):
-        vr[k] = v_i[k] - vcb[k]
-        vr[3 + k] = v_i[3 + k]
-    w = v_i[3:6]
+        vr[k] = v[i, k] - vcb[k]
+        vr[3 + k] = v[i, 3 + k]
+    w = v[i, 3:6]
     dfl = scr[9:15]
     dfl[0] = acb[0] - (w[1] * vcb[2] - w[2] * vcb[1])
     dfl[1] = acb[1] - (w[2] * vcb[0] - w[0] * vcb[2])
@@ -378,13 +379,12 @@ def body_forces(i, n, Rwi, v_i, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb, hull
     dfl[3] = 0.0
     dfl[4] = 0.0
     dfl[5] = 0.0
-    IA = I_added[i]
     for r in range(6):
         hm = 0.0
         ha = 0.0
         for c in range(6):
-            hm += IA[r, c] * vr[c]
-            ha += IA[r, c] * dfl[c]
+            hm += I_added[i, r, c] * vr[c]
+            ha += I_added[i, r, c] * dfl[c]
         h_fluid[r] = hm
         f_ext[r] += ha  # -(-M_A a_fluid): moved to the right-hand side
     if i == 0:
@@ -489,36 +489,33 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
     hrb = scr[58:64]
     bscr = scr[64:80]
     for i in range(nb):
-        body_forces(i, n, Rw[i], v[i], vc_w, ac_w, I_added, mass, vol, r_cg, r_cb,
+        body_forces(i, n, Rw, v, vc_w, ac_w, I_added, mass, vol, r_cg, r_cb,
                     hull_damping, link_geom, link_drag, scalars, f_ext, hfl, bscr)
-        It = I_total[i]
-        IA = I_added[i]
         for r in range(6):
             acc_a = 0.0
             acc_h = 0.0
             for c in range(6):
-                acc_a += It[r, c] * cacc[i, c]
-                acc_h += (It[r, c] - IA[r, c]) * v[i, c]
+                acc_a += I_total[i, r, c] * cacc[i, c]
+                acc_h += (I_total[i, r, c] - I_added[i, r, c]) * v[i, c]
             f[i, r] = acc_a - f_ext[r]
             hrb[r] = acc_h
-        cross_force_add(v[i], hrb, f[i])
-        cross_force_add(hfl[6:12], hfl[0:6], f[i])
+        cross_force_add(v[i, 0], v[i, 1], v[i, 2], v[i, 3], v[i, 4], v[i, 5], hrb, f, i)
+        cross_force_add(hfl[6], hfl[7], hfl[8], hfl[9], hfl[10], hfl[11], hfl[0:6], f, i)
     # contact on the tool at the origin of the last link frame
     for k in range(7):
         contact[k] = 0.0
     if n > 0:
         vw = scr[80:83]
         fw = scr[83:86]
-        Rl = Rw[n]
         for r in range(3):
-            vw[r] = Rl[r, 0] * v[n, 0] + Rl[r, 1] * v[n, 1] + Rl[r, 2] * v[n, 2]
+            vw[r] = Rw[n, r, 0] * v[n, 0] + Rw[n, r, 1] * v[n, 1] + Rw[n, r, 2] * v[n, 2]
         fn = contact_force(pw[n], vw, scalars, fw)
         contact[0] = fn
         for r in range(3):
             contact[1 + r] = fw[r]
             contact[4 + r] = pw[n, r]
             # tool force in link axes, applied at the link origin: moves to the right-hand side
-            f[n, r] -= Rl[0, r] * fw[0] + Rl[1, r] * fw[1] + Rl[2, r] * fw[2]
+            f[n, r] -= Rw[n, 0, r] * fw[0] + Rw[n, 1, r] * fw[1] + Rw[n, 2, r] * fw[2]
     # backward pass: joint forces and composite inertias
     for i in range(nb):
         for r in range(6):
@@ -529,8 +526,8 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
         for k in range(6):
             s += joint_S[i - 1, k] * f[i, k]
         h[5 + i] = s
-        apply_force_transpose(E[i], p[i], f[i], f[i - 1])
-        congruence_add(E[i], p[i], Ic[i], Ic[i - 1])
+        force_to_parent_add(E, p, i, f, i, f, i - 1)
+        congruence_add(E, p, i, Ic, Ic, i - 1)
     for k in range(6):
         h[k] = f[0, k]
     # CRBA
@@ -542,25 +539,19 @@ def bias_and_mass(t, x, vc_w, ac_w, I_total, I_added, mass, vol, r_cg, r_cb, hul
         for c in range(6):
             M[r, c] = Ic[0, r, c]
     F = scr[0:6]
-    Fp = scr[6:12]
     for i in range(n, 0, -1):
-        S = joint_S[i - 1]
         for r in range(6):
             acc = 0.0
             for c in range(6):
-                acc += Ic[i, r, c] * S[c]
+                acc += Ic[i, r, c] * joint_S[i - 1, c]
             F[r] = acc
         s = 0.0
         for k in range(6):
-            s += S[k] * F[k]
+            s += joint_S[i - 1, k] * F[k]
         M[5 + i, 5 + i] = s + joint_armature[i - 1]
         j = i
         while j > 0:
-            for k in range(6):
-                Fp[k] = 0.0
-            apply_force_transpose(E[j], p[j], F, Fp)
-            for k in range(6):
-                F[k] = Fp[k]
+            force_to_parent_vec(E, p, j, F)
             j -= 1
             if j > 0:
                 s = 0.0
