@@ -58,6 +58,7 @@ __all__ = [
     "ppc_params_from_settings",
     "PAPER_STIFFNESS_BOUND_NPM",
     "default_stiffness_bound",
+    "DESIGN_POSTURE_RAD",
 ]
 
 _XI_SS = 0.5
@@ -86,6 +87,12 @@ def default_stiffness_bound(preset: str) -> float:
         return 250.0
     raise ValueError(f"unknown robot preset {preset!r}")
 
+
+#: The arm posture the hardened design is made at (task shares, joint inertia bounds) and that the
+#: built-in scenarios start in: link 2 raised 1.3 rad towards the vertical, link 3 folded back
+#: (q2 + q3 = 0, the tool square to the body), so that the two pitch joints move the tool almost
+#: purely along the panel normal (docs/method.md, section 4).
+DESIGN_POSTURE_RAD = (0.0, 1.3, -1.3, 0.0)
 
 #: Link masses of the paper's arm, table 3 (kg).
 PAPER_LINK_MASSES_KG = (0.1, 0.2, 0.1, 0.12)
@@ -177,6 +184,10 @@ class GainDesign:
     lambda2_per_s : (n,) designed linearised second-level poles.
     tau1_s : (6,) s, the lags the first level is designed against; tau2_s : (n,) s, the inner loops'.
     R0 : (6,), rho_min : (6,), dPhi : (6,) the numbers of the rule.
+    K_I : (n,) N/(m/s)/s, N m/(rad/s)/s, the level-II integral gains, integral_ratio lambda2 g
+        (zero without integral action).
+    force_base_lag_s : s, tau1_f without the force filter's lag (T + the inner loops), for the
+        force filter's schedule (``PPCParams.force_base_lag_s``).
     """
 
     k: np.ndarray
@@ -189,6 +200,8 @@ class GainDesign:
     R0: np.ndarray
     rho_min: np.ndarray
     dPhi: np.ndarray
+    K_I: np.ndarray
+    force_base_lag_s: float
 
 
 def _lag(fc_hz: float) -> float:
@@ -214,6 +227,7 @@ def design_gains(
     zeta_r_noise_std: Sequence[float] | None = None,
     noise_sigmas: float = 4.0,
     task_shares: np.ndarray | None = None,
+    integral_ratio: float = 0.0,
 ) -> GainDesign:
     """Sampled-data gains of both levels (module docstring).
 
@@ -227,6 +241,10 @@ def design_gains(
     actuator_lag_s : (n,) or scalar, actuator time constants (thrusters).
     task_shares : (6, n) J_ij J#_ji at a nominal posture (``task_shares``): which DoFs carry each
     task row, hence which inner lags the row sees (None: the slowest DoF's, conservative).
+    integral_ratio : the level-II integral's zero as a fraction of the designed inner pole,
+        K_I = integral_ratio lambda2 g (0: no integral action). 0.2 keeps the PI zero a factor 5
+        below the designed pole, so even with the true inertia 2.5 times the lower bound (the
+        vehicle's sway and heave with their added mass) it stays below the true pole.
     """
     Ml, Mu, ri = (np.asarray(v, dtype=float).reshape(6) for v in (M_lower, M_upper, rho_inf))
     m = np.asarray(inertia_lower, dtype=float)
@@ -257,12 +275,17 @@ def design_gains(
         sh = np.abs(np.asarray(task_shares, dtype=float)).reshape(6, m.shape[0])
         inner = (sh @ (tau2 / c_zeta)) / np.maximum(sh.sum(axis=1), 1e-12)
     tau1 = dt_s + inner
+    base_f = float(tau1[0])
     tau1[0] += _lag(force_filter_hz)
     tau1[1:] += _lag(pose_filter_hz)
     lam1 = c / tau1
     k = lam1 * rho_min**2 / (R0**2 * dPhi)
+    if not integral_ratio >= 0.0:
+        raise ValueError("design_gains: integral_ratio must be >= 0")
+    K_I = integral_ratio * lam2 * g
     return GainDesign(k=k, K_zeta=K_zeta, rho_zeta_inf=rz, lambda1_per_s=lam1, lambda2_per_s=lam2,
-                      tau1_s=tau1, tau2_s=tau2, R0=R0, rho_min=rho_min, dPhi=dPhi)
+                      tau1_s=tau1, tau2_s=tau2, R0=R0, rho_min=rho_min, dPhi=dPhi, K_I=K_I,
+                      force_base_lag_s=base_f)
 
 
 def _nominal_J_pinv(kin, q_joints_rad, vehicle_dofs, pinv_weights):
@@ -542,9 +565,12 @@ def ppc_params_from_settings(
     velocity_filter_hz: float | None = None,
     pose_filter_hz: float = 20.0,
     pose_noise: dict | None = None,
-    q_nominal_rad: Sequence[float] = (0.0, 0.5, -0.5, 0.0),
+    q_nominal_rad: Sequence[float] | None = None,
     c_design: float = 0.25,
     c_zeta_design: float = 0.5,
+    integral_ratio: float = 0.2,
+    posture_gain: float = 0.5,
+    force_filter_schedule: float = 2.0,
     kin: ArmKinematics | None = None,
     vehicle_dofs: tuple[int, ...] | None = None,
     **overrides,
@@ -560,6 +586,12 @@ def ppc_params_from_settings(
     and rho_zeta_inf "auto" = rho_zeta0 (the paper gives no other value); no filters.
     hardened: gains "auto" from ``design_gains`` (returned too), rho_zeta "auto" likewise; the
     filters and the breach action from [controller]. tau_max: (n,) from the composition root.
+    On top of the law (docs/method.md, section 4): level-II integral action (``integral_ratio``,
+    0 = off), the null-space posture task (``posture_gain`` 1/s, back to the posture at init, the
+    vehicle taking over; it replaces the joint-limit and levelling tasks), the envelope-scheduled
+    force filter (``force_filter_schedule``, 0 = a fixed cut-off) and the force-rate feed-forward
+    through the stiffness bound. ``q_nominal_rad`` (None: ``DESIGN_POSTURE_RAD``) is the posture the
+    task shares and the joints' inertia bounds are computed at.
     """
     c = settings.controller
     perf = settings.performance
@@ -590,27 +622,31 @@ def ppc_params_from_settings(
     else:
         ff_hz = float(c.force_filter_hz if force_filter_hz is None else force_filter_hz)
         fv_hz = float(c.velocity_filter_hz if velocity_filter_hz is None else velocity_filter_hz)
-        m = np.asarray(inertia_lower if inertia_lower is not None else default_inertia_lower(settings.robot), dtype=float)
+        q_nom = DESIGN_POSTURE_RAD if q_nominal_rad is None else tuple(q_nominal_rad)
+        m = np.asarray(inertia_lower if inertia_lower is not None else default_inertia_lower(settings.robot, q_nom),
+                       dtype=float)
         cff = overrides.get("contact_feedforward", True)
         lb = load_bound if load_bound is not None else default_load_bound(settings.robot, perf.force_max_N, bool(cff))
         lag = default_actuator_lag(settings.robot) if actuator_lag_s is None else actuator_lag_s
         rz_given = None if vel.rho_inf == "auto" else _per_dof(vel.rho_inf, n, "rho_inf")
-        shares = task_shares(kin, q_nominal_rad, vehicle_dofs, overrides.get("pinv_weights"))
+        shares = task_shares(kin, q_nom, vehicle_dofs, overrides.get("pinv_weights"))
         common = dict(inertia_lower=m, load_bound=lb, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
                       pose_filter_hz=pose_filter_hz, actuator_lag_s=lag, task_shares=shares,
-                      c=c_design, c_zeta=c_zeta_design)
+                      c=c_design, c_zeta=c_zeta_design, integral_ratio=integral_ratio)
         design = design_gains(Ml, Mu, ri, dt, stiffness_bound_Npm, rho_zeta_inf=rz_given, **common)
         if rz_given is None and pose_noise:
-            sig = zeta_r_noise_std(kin, q_nominal_rad, design.lambda1_per_s, vehicle_dofs=vehicle_dofs,
+            sig = zeta_r_noise_std(kin, q_nom, design.lambda1_per_s, vehicle_dofs=vehicle_dofs,
                                    pinv_weights=overrides.get("pinv_weights"), pose_filter_hz=pose_filter_hz,
                                    dt_s=dt, **pose_noise)
             design = design_gains(Ml, Mu, ri, dt, stiffness_bound_Npm, rho_zeta_inf=None,
                                   zeta_r_noise_std=sig, **common)
         rinf = design.rho_zeta_inf
         if c.gains == "auto":
-            k, Kz = design.k, design.K_zeta
+            k, Kz, K_I = design.k, design.K_zeta, design.K_I
         else:
             k, Kz = np.asarray(c.gains.k, dtype=float), _per_dof(c.gains.k_zeta, n, "k_zeta")
+            g_lin = 4.0 * Kz / rinf**2  # the given K_zeta's linear gain, its pole on the inertia bound
+            K_I = integral_ratio * g_lin * g_lin / m
         # "auto": the paper's rho_zeta0 = 1 (m/s, rad/s) as a floor, raised at init above
         # 1.5 |e_zeta(0)| (PPCParams.auto_rho_zeta0); with the constant-pole schedule a wide start
         # costs no gain
@@ -621,5 +657,10 @@ def ppc_params_from_settings(
               decay_zeta=float(vel.decay), K_zeta=Kz, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
               pose_filter_hz=pose_filter_hz if mode == "hardened" else 0.0,
               breach_action=c.breach_action, force_min_N=perf.force_min_N)
+    if mode == "hardened":
+        kw.update(integral_gain=K_I, posture_gain=float(posture_gain),
+                  joint_limit_gain=0.0 if posture_gain > 0 else 0.2, level_gain=0.0 if posture_gain > 0 else None,
+                  force_filter_schedule=float(force_filter_schedule), force_base_lag_s=design.force_base_lag_s,
+                  force_rate_feedforward_mpN=1.0 / float(stiffness_bound_Npm))
     kw.update(overrides)
     return PPCParams(**kw), design

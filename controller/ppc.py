@@ -89,6 +89,7 @@ __all__ = [
     "Breach",
     "Telemetry",
     "default_pinv_weights",
+    "default_posture_weights",
     "ppc_init",
     "ppc_step",
     "zeta_names",
@@ -104,11 +105,12 @@ _ACTIONS = {"hold": 0, "retract": 1, "disarm": 2}
 
 # packed scalar parameters
 (_SC_CORRECTED, _SC_FF, _SC_AF, _SC_AV, _SC_KJL, _SC_KLEV, _SC_FMIN, _SC_VRET, _SC_FRAC, _SC_ACTION,
- _SC_FTOL, _SC_CPOLE, _SC_CFF, _SC_CPOLEZ, _SC_AP) = range(15)
-_N_SC = 15
+ _SC_FTOL, _SC_CPOLE, _SC_CFF, _SC_CPOLEZ, _SC_AP, _SC_KPOST, _SC_FSCHED, _SC_FCINF, _SC_FCMAX, _SC_FBLAG,
+ _SC_DT, _SC_KFFF) = range(22)
+_N_SC = 22
 # packed per-DoF parameters (columns of dv)
-_DV_RINF, _DV_DECAY, _DV_K, _DV_WINV, _DV_TMAX, _DV_GSAFE = range(6)
-_N_DV = 6
+_DV_RINF, _DV_DECAY, _DV_K, _DV_WINV, _DV_TMAX, _DV_GSAFE, _DV_KI, _DV_ILIM, _DV_WINV2 = range(9)
+_N_DV = 9
 # channel table columns: M_lower, M_upper, rho_inf, decay, k, rho_min = rho_inf / max(M)
 # packed state
 _S_T0, _S_TLAST, _S_FF, _S_MODE, _S_BT, _S_BCODE, _S_BVAL, _S_RDONE, _S_PINIT = range(9)
@@ -313,6 +315,18 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
     # --- 2. measurement filters (a = 1: no filter)
     a_f = sc[_SC_AF]
     a_v = sc[_SC_AV]
+    # envelope-scheduled force filter (hardened option): cut-off fc_inf (rho_f / rho_f,min)^p, capped,
+    # so that the filtered noise keeps a fixed ratio to the envelope's width; the force channel's
+    # gain follows the filter's lag (constant pole-times-lag, see docs/method.md)
+    f_gain = 1.0
+    p_fs = sc[_SC_FSCHED]
+    if p_fs > 0.0 and sc[_SC_FCINF] > 0.0:
+        r_f = _rho(t_rel, ch[0, 0], ch[0, 1], ch[0, 2], ch[0, 3]) / ch[0, 5]
+        fc = min(sc[_SC_FCINF] * r_f**p_fs, sc[_SC_FCMAX])
+        a_f = 1.0 - np.exp(-2.0 * np.pi * fc * sc[_SC_DT])
+        blag = sc[_SC_FBLAG]
+        if blag > 0.0:
+            f_gain = (blag + 1.0 / (2.0 * np.pi * sc[_SC_FCINF])) / (blag + 1.0 / (2.0 * np.pi * fc))
     f = s2[_S_FF] + a_f * (u[i_f] - s2[_S_FF])
     s2[_S_FF] = f
     zf = np.empty(n)
@@ -406,6 +420,8 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
             Ri = _R_corrected(xi[i], Ml, Mu) if corrected else _R_printed(xi[i], Ml, Mu)
             # eq. (15): k / rho; schedule p: k rho^p / rho_min^(1+p) (p = 1: the same pole at every t)
             gi = ch[i, 4] / rho[i] if pw == -1.0 else ch[i, 4] * (rho[i] / ch[i, 5]) ** pw / ch[i, 5]
+            if i == 0:
+                gi *= f_gain
             v[i] = -gi * Ri * _epsilon(xi[i], Ml, Mu)
         xr = np.empty(6)
         xr[0] = v[0]
@@ -414,6 +430,9 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
         if ff:
             xr[1] += u[i_r + 4]
             xr[2] += u[i_r + 5]
+            # force-rate feed-forward through the stiffness *bound* (hardened option, gain 1/dPhi_bound):
+            # it under-feeds whenever the panel is softer than the bound, never over-feeds
+            xr[0] += sc[_SC_KFFF] * u[i_r + 1]
         L = _L_matrix(R_e, R_d)
         vo = v[3:6].copy()
         if corrected:
@@ -444,6 +463,19 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
                 elif vidx[k] == 4:
                     z0[k] = -k_lev * theta
         zr, okw = _weighted_least_norm(J, winv, xr, z0)
+        # posture task (hardened option): the arm back to its nominal posture through its own
+        # null-space projector I - J#_W2 J, W2 making the vehicle the cheap DoFs, so the vehicle
+        # takes over the slow part of the motion while the tool stays put (J (I - J#_W2 J) = 0)
+        k_post = sc[_SC_KPOST]
+        if k_post > 0.0 and okw:
+            zp = np.zeros(n)
+            for j in range(nj):
+                zp[nv + j] = -k_post * (q[j] - s2[_S_HEAD + 3 * n + j])
+            zpn, okp = _weighted_least_norm(J, dv[:, _DV_WINV2], np.zeros(6), zp)
+            if okp:
+                for i in range(n):
+                    zr[i] += zpn[i]
+            okw = okp
         finite = ok3 and okw
         for i in range(n):
             if not np.isfinite(zr[i]):
@@ -470,13 +502,27 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
         if code < 0:
             pz = sc[_SC_CPOLEZ]
             cff = sc[_SC_CFF] * f  # contact feed-forward J^T [f n_s; 0] (hardened option)
+            dt = sc[_SC_DT]
             for i in range(n):
                 ri = dv[i, _DV_RINF]
                 gi = dv[i, _DV_K] / rz[i] if pz == -1.0 else dv[i, _DV_K] * (rz[i] / ri) ** pz / ri
-                tau[i] = -gi * _R_zeta(xz[i]) * _epsilon_zeta(xz[i]) + cff * J[0, i]
+                # integral action (hardened option): a bounded estimate of the slowly varying load
+                # (current drag, buoyancy, friction) added to eq. (24); bounded, it enters the proof
+                # like delta (docs/method.md)
+                d_hat = s2[_S_HEAD + 2 * n + i]
+                tau[i] = -gi * _R_zeta(xz[i]) * _epsilon_zeta(xz[i]) + cff * J[0, i] + d_hat
                 if not np.isfinite(tau[i]):
                     code = _CODE_NUMERIC
                     bval = 0.0
+                ki = dv[i, _DV_KI]
+                if ki > 0.0:
+                    dn = d_hat - dt * ki * ez[i]
+                    lim = dv[i, _DV_ILIM]
+                    dn = _clip(dn, lim)
+                    # conditional integration: no wind-up while the effort is at its limit
+                    tm = dv[i, _DV_TMAX]
+                    if not ((tau[i] >= tm and dn > d_hat) or (tau[i] <= -tm and dn < d_hat)):
+                        s2[_S_HEAD + 2 * n + i] = dn
     # --- 7. latch the first breach
     if s2[_S_MODE] == 0.0 and code >= 0:
         s2[_S_MODE] = 1.0
@@ -560,6 +606,22 @@ def default_pinv_weights(kin: ArmKinematics, vehicle_dofs=(0, 1, 2, 3, 4, 5), ve
     return np.concatenate([wv[list(vehicle_dofs)], np.full(kin.n_joints, la * la)])
 
 
+def default_posture_weights(kin: ArmKinematics, vehicle_dofs=(0, 1, 2, 3, 4, 5), arm_cost: float = 100.0,
+                            reach_m: float | None = None, lever_m: float | None = None) -> np.ndarray:
+    """W2 of the posture task's null-space projector I - J#_W2 J (hardened mode).
+
+    The same length scales as ``default_pinv_weights`` but the other way round: the arm is
+    ``arm_cost`` (100) times dearer than the vehicle, so the motion that keeps the tool still while
+    the joints return to their nominal posture is carried by the vehicle.
+    """
+    from .kinematics import tool_pose_body
+
+    la = kin.reach_m if reach_m is None else float(reach_m)
+    lv = float(np.linalg.norm(tool_pose_body(kin, np.zeros(kin.n_joints))[0])) if lever_m is None else float(lever_m)
+    wv = np.array([1.0, 1.0, 1.0, lv * lv, lv * lv, lv * lv])
+    return np.concatenate([wv[list(vehicle_dofs)], np.full(kin.n_joints, arm_cost * la * la)])
+
+
 def _vec(x, n: int, name: str, positive: bool = True) -> np.ndarray:
     a = np.array(x, dtype=np.float64, copy=True)
     if a.ndim == 0:
@@ -614,6 +676,23 @@ class PPCParams:
     retract_speed_mps : m/s; retract_force_tol_N : N.
     safe_gain : (n,) N/(m/s) or N m/(rad/s) of the safe damping loop; None = 2 K_zeta / rho_zeta_inf^2.
     safe_effort_fraction : the safe loop's effort is clipped at this fraction of tau_max.
+    integral_gain : (n,) N/(m/s)/s or N m/(rad/s)/s: level-II integral action, a bounded load
+        estimate d_hat -= T k_I e_zeta added to eq. (24)'s effort (0 = off, the default; the design
+        assistant sets it in hardened mode). integral_limit : (n,) |d_hat| bound, N or N m; None =
+        0.5 tau_max.
+    posture_gain : 1/s, the null-space posture task zeta_0 = -k (q - q_nom) on the joints, through
+        its own projector I - J#_W2 J (0 = off, the default). posture_target : (n_j,) rad, q_nom;
+        None = the posture at ``ppc_init``. posture_weights : (n,) W2; None = ``default_posture_weights``
+        (the vehicle cheap: it takes over the arm's displacement slowly).
+    force_filter_schedule : p >= 0; p > 0 makes the force filter's cut-off
+        force_filter_hz (rho_f / rho_f,min)^p, capped at force_filter_max_hz (None: 0.1 / dt_s),
+        so its noise stays in a fixed ratio to the envelope's width (0 = a fixed cut-off, default).
+    force_base_lag_s : s, the force loop's lag without the filter (T + inner loop, from the design);
+        > 0 scales the force gain by (lag + filter lag at steady) / (lag + filter lag now) so that
+        the pole-times-lag stays at its design value while the filter is scheduled (0 = off).
+    force_rate_feedforward_mpN : m/N, xdot_r,x += this times fdot_d (with ``feedforward``); the design
+        assistant sets 1/dPhi_bound (the stiffness bound), which under-feeds a softer panel and never
+        over-feeds (0 = off, the default).
     """
 
     kin: ArmKinematics
@@ -648,6 +727,15 @@ class PPCParams:
     retract_force_tol_N: float = 0.05
     safe_gain: np.ndarray | None = None
     safe_effort_fraction: float = 0.5
+    integral_gain: np.ndarray = 0.0
+    integral_limit: np.ndarray | None = None
+    posture_gain: float = 0.0
+    posture_target: np.ndarray | None = None
+    posture_weights: np.ndarray | None = None
+    force_filter_schedule: float = 0.0
+    force_filter_max_hz: float | None = None
+    force_base_lag_s: float = 0.0
+    force_rate_feedforward_mpN: float = 0.0
     _sc: np.ndarray = field(init=False, repr=False, compare=False)
     _ch: np.ndarray = field(init=False, repr=False, compare=False)
     _dv: np.ndarray = field(init=False, repr=False, compare=False)
@@ -682,6 +770,17 @@ class PPCParams:
             st("safe_gain", _vec(2.0 * self.K_zeta / self.rho_zeta_inf**2, n, "safe_gain"))
         else:
             st("safe_gain", _vec(self.safe_gain, n, "safe_gain"))
+        st("integral_gain", _vec(self.integral_gain, n, "integral_gain", positive=False))
+        if np.any(self.integral_gain < 0):
+            raise ValueError("PPCParams.integral_gain: must be >= 0")
+        st("integral_limit", _vec(0.5 * self.tau_max if self.integral_limit is None else self.integral_limit, n,
+                                  "integral_limit"))
+        if self.posture_target is not None:
+            st("posture_target", _vec(self.posture_target, self.kin.n_joints, "posture_target", positive=False))
+        st("posture_weights", _vec(default_posture_weights(self.kin, vd) if self.posture_weights is None
+                                   else self.posture_weights, n, "posture_weights"))
+        if self.force_filter_max_hz is None:
+            st("force_filter_max_hz", 0.1 / self.dt_s)
         defaults = {"level_gain": 0.3 if hard else 0.0, "force_filter_hz": 20.0 if hard else 0.0,
                     "velocity_filter_hz": 200.0 if hard else 0.0, "pose_filter_hz": 20.0 if hard else 0.0,
                     "feedforward": hard, "auto_rho_zeta0": hard,
@@ -691,7 +790,9 @@ class PPCParams:
             if getattr(self, name) is None:
                 st(name, d)
         for name in ("joint_limit_gain", "level_gain", "force_filter_hz", "velocity_filter_hz", "pose_filter_hz",
-                     "retract_speed_mps", "retract_force_tol_N", "force_min_N"):
+                     "retract_speed_mps", "retract_force_tol_N", "force_min_N", "posture_gain",
+                     "force_filter_schedule", "force_filter_max_hz", "force_base_lag_s",
+                     "force_rate_feedforward_mpN"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"PPCParams.{name}: must be finite and >= 0, got {v}")
@@ -723,6 +824,13 @@ class PPCParams:
         sc[_SC_CPOLE] = self.gain_schedule
         sc[_SC_CFF] = 1.0 if self.contact_feedforward else 0.0
         sc[_SC_CPOLEZ] = self.gain_schedule_zeta
+        sc[_SC_KPOST] = self.posture_gain
+        sc[_SC_FSCHED] = self.force_filter_schedule
+        sc[_SC_FCINF] = self.force_filter_hz
+        sc[_SC_FCMAX] = max(self.force_filter_max_hz, self.force_filter_hz)
+        sc[_SC_FBLAG] = self.force_base_lag_s
+        sc[_SC_DT] = self.dt_s
+        sc[_SC_KFFF] = self.force_rate_feedforward_mpN
         rho_min = self.rho_inf / np.maximum(self.M_lower, self.M_upper)
         ch = np.ascontiguousarray(np.stack([self.M_lower, self.M_upper, self.rho_inf, self.decay, self.k, rho_min], axis=1))
         dv = np.empty((n, _N_DV))
@@ -732,6 +840,9 @@ class PPCParams:
         dv[:, _DV_WINV] = 1.0 / self.pinv_weights
         dv[:, _DV_TMAX] = self.tau_max
         dv[:, _DV_GSAFE] = self.safe_gain
+        dv[:, _DV_KI] = self.integral_gain
+        dv[:, _DV_ILIM] = self.integral_limit
+        dv[:, _DV_WINV2] = 1.0 / self.posture_weights
         for a in (sc, ch, dv):
             a.setflags(write=False)
         st("_sc", sc)
@@ -824,7 +935,7 @@ class PPCState:
 
     Layout: [t0_s, t_last_s, f_filt_N, mode (0 tracking, 1 breach-safe), breach_t_s,
     breach_code (-1 none), breach_value, retract_done, pose_filter_started, p_tool_filt (3),
-    R_tool_filt (9, row-major), zeta_filt (n), rho_zeta0 (n)].
+    R_tool_filt (9, row-major), zeta_filt (n), rho_zeta0 (n), load_estimate (n), q_nominal (n_j)].
     """
 
     vec: np.ndarray
@@ -832,7 +943,7 @@ class PPCState:
 
     @property
     def n(self) -> int:
-        return (self.vec.shape[0] - _S_HEAD) // 2
+        return (self.vec.shape[0] - _S_HEAD - self.n_joints) // 3
 
     @property
     def t0_s(self) -> float:
@@ -851,6 +962,16 @@ class PPCState:
     def rho_zeta0(self) -> np.ndarray:
         """rho_zeta(0) per DoF as resolved at init (m/s, rad/s)."""
         return self.vec[_S_HEAD + self.n : _S_HEAD + 2 * self.n]
+
+    @property
+    def load_estimate(self) -> np.ndarray:
+        """The level-II integral's load estimate per DoF (N, N m; zero without integral action)."""
+        return self.vec[_S_HEAD + 2 * self.n : _S_HEAD + 3 * self.n]
+
+    @property
+    def q_nominal(self) -> np.ndarray:
+        """The posture task's target (rad): ``PPCParams.posture_target`` or q at ``ppc_init``."""
+        return self.vec[_S_HEAD + 3 * self.n : _S_HEAD + 3 * self.n + self.n_joints]
 
     @property
     def mode(self) -> str:
@@ -952,7 +1073,7 @@ def ppc_init(params: PPCParams, inp: ControllerInput, ref: Reference) -> PPCStat
     """
     n, nj = params.n, params.kin.n_joints
     u = _pack(inp, ref)
-    s = np.zeros(_S_HEAD + 2 * n)
+    s = np.zeros(_S_HEAD + 3 * n + nj)
     t0 = float(u[0]) if np.isfinite(u[0]) else 0.0
     s[_S_T0] = t0
     s[_S_TLAST] = t0
@@ -961,21 +1082,27 @@ def ppc_init(params: PPCParams, inp: ControllerInput, ref: Reference) -> PPCStat
     s[_S_FF] = f0 if np.isfinite(f0) else 0.0
     zeta = np.concatenate([u[8:14][list(params.vehicle_dofs)], u[14 + nj : 14 + 2 * nj]])
     s[_S_HEAD : _S_HEAD + n] = np.where(np.isfinite(zeta), zeta, 0.0)
-    s[_S_HEAD + n :] = params.rho_zeta0
+    r0 = slice(_S_HEAD + n, _S_HEAD + 2 * n)
+    s[r0] = params.rho_zeta0
+    q0 = u[14 : 14 + nj]
+    qn = params.posture_target if params.posture_target is not None else np.where(np.isfinite(q0), q0, 0.0)
+    s[_S_HEAD + 3 * n :] = qn
     if params.auto_rho_zeta0:
         # probe the law with unbounded velocity envelopes: e_zeta(0) of the tracking law itself
         probe = s.copy()
-        probe[_S_HEAD + n :] = 1e300
+        probe[r0] = 1e300
         out, s_probe = _run(params, probe, u)
         if int(s_probe[_S_BCODE]) >= 0:  # first level, input or numeric: latched at init
-            s_probe[_S_HEAD + n :] = params.rho_zeta0
+            s_probe[r0] = params.rho_zeta0
+            s_probe[_S_HEAD + 2 * n : _S_HEAD + 3 * n] = 0.0
             return PPCState(_ro(s_probe), nj)
         a = 6 + nj
         e_zeta0 = out[a + 24 : a + 24 + n]
-        s[_S_HEAD + n :] = np.maximum(params.rho_zeta0, 1.5 * np.abs(e_zeta0) + params.rho_zeta0_margin)
+        s[r0] = np.maximum(params.rho_zeta0, 1.5 * np.abs(e_zeta0) + params.rho_zeta0_margin)
         return PPCState(_ro(s), nj)
     out, s_probe = _run(params, s, u)
     if int(s_probe[_S_BCODE]) >= 0:  # includes rho_zeta0 <= |e_zeta(0)| (eq. 20's condition)
+        s_probe[_S_HEAD + 2 * n : _S_HEAD + 3 * n] = 0.0
         return PPCState(_ro(s_probe), nj)
     return PPCState(_ro(s), nj)
 
