@@ -24,7 +24,7 @@ from uvms.sim.dynamics import (
     workspace_size,
 )
 from uvms.sim.integrator import rk4_steps
-from uvms.sim.sensors import TrueSignals
+from uvms.sim.sensors import LoadCellLayout, NoiseParams, SensorState, TrueSignals
 from uvms.sim.thrusters import allocate
 
 
@@ -234,3 +234,20 @@ def with_contact(model: PlantModel, state: PlantState) -> PlantState:
     c = np.zeros(7)
     contact_state(state.x, *_kin_args(model), model.scalars, c)
     return replace(state, contact=c)
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    """Everything needed to step the plant and sample its sensors for one scenario (built by the
+    composition root, ``uvms.compose.plant_from_scenario``; used by the offline loop and the
+    plant node alike)."""
+
+    model: PlantModel
+    state0: PlantState
+    step: StepConfig
+    current: CurrentParams
+    noise: NoiseParams
+    sensor_kind: str
+    loadcells: LoadCellLayout
+    sensor_state0: SensorState
+    control_period_s: float

@@ -6,32 +6,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from uvms.controller.references import compile_reference
 from uvms.sim.current import CurrentParams, initial_current_state
-from uvms.sim.dynamics import PlantModel, build_model
+from uvms.sim.dynamics import build_model
 from uvms.sim.params import ContactParams
-from uvms.sim.plant import PlantState, StepConfig, depth_for_force, initial_state, true_signals
+from uvms.sim.plant import PlantSetup, StepConfig, depth_for_force, initial_state, true_signals
 from uvms.sim.presets import preset
-from uvms.sim.sensors import LoadCellLayout, NoiseParams, SensorState, initial_sensor_state
-
-
-@dataclass(frozen=True)
-class PlantSetup:
-    """Everything needed to step the plant and sample its sensors for one scenario."""
-
-    model: PlantModel
-    state0: PlantState
-    step: StepConfig
-    current: CurrentParams
-    noise: NoiseParams
-    sensor_kind: str
-    loadcells: LoadCellLayout
-    sensor_state0: SensorState
-    control_period_s: float
+from uvms.sim.sensors import LoadCellLayout, NoiseParams, initial_sensor_state
 
 
 def contact_params(cfg) -> ContactParams:
