@@ -295,6 +295,67 @@ def _add_report(sub: Any) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# uvms sim / controller / up: the bus processes
+# --------------------------------------------------------------------------------------------
+
+
+def _bus_cfg(args: argparse.Namespace) -> Any:
+    from uvms.bus.session import bus_config_from_args
+    from uvms.scenario import ScenarioError
+
+    try:
+        return bus_config_from_args(args)
+    except ValueError as exc:
+        raise ScenarioError([str(exc)], "bus flags") from None
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from uvms.nodes import run_plant
+
+    return run_plant(_scenario_with_sets(args), _bus_cfg(args), args.lockstep, args.command_timeout)
+
+
+def _cmd_controller(args: argparse.Namespace) -> int:
+    from uvms.nodes import run_controller
+
+    return run_controller(_scenario_with_sets(args), _bus_cfg(args), args.arm, args.telemetry_every)
+
+
+def _cmd_up(args: argparse.Namespace) -> int:
+    from uvms.nodes import up
+
+    s = _scenario_with_sets(args)  # validate here: a bad file fails before any process starts
+    del s
+    return up(args.scenario, args.set, _bus_cfg(args), args.lockstep, args.duration)
+
+
+def _add_bus_processes(sub: Any) -> None:
+    from uvms.bus.session import add_bus_arguments
+
+    for name, helptext, handler in (
+        ("sim", "the plant as a bus process (real time, or --lockstep)", _cmd_sim),
+        ("controller", "the controller as a bus process", _cmd_controller),
+        ("up", "the whole system on loopback: plant and controller processes, status lines", _cmd_up),
+    ):
+        p = sub.add_parser(name, help=helptext, description=helptext)
+        p.add_argument("--scenario", default="paper-sim", metavar="FILE|NAME", help="default: paper-sim")
+        p.add_argument("--duration", type=_positive_float, metavar="S", help="override duration_s")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (repeatable)")
+        if name in ("sim", "up"):
+            p.add_argument("--lockstep", action="store_true",
+                           help="step only when the command for the current sample has arrived (deterministic)")
+        if name == "sim":
+            p.add_argument("--command-timeout", type=_positive_float, default=3.0, metavar="PERIODS",
+                           help="watchdog: go safe when the command is older than this many control periods (default 3)")
+        if name == "controller":
+            p.add_argument("--arm", action="store_true", help="arm at start (default: start disarmed)")
+            p.add_argument("--telemetry-every", type=_positive_int, default=10, metavar="N",
+                           help="publish telemetry every N samples (default 10: 100 Hz at 1 kHz)")
+        add_bus_arguments(p)
+        p.set_defaults(handler=handler)
+
+
+# --------------------------------------------------------------------------------------------
 # The parser
 # --------------------------------------------------------------------------------------------
 
@@ -305,6 +366,7 @@ COMMANDS: dict[str, Register] = {
     "design": _add_design,
     "report": _add_report,
     "bench": _add_bench,
+    "bus": _add_bus_processes,
 }
 """Subcommand name -> the function that registers it. Add ``run``, ``design``, ``report``, ``up`` here."""
 

@@ -9,13 +9,13 @@ over the control period under that command. No bus, no I/O: the writers live in 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from uvms.compose import PlantSetup
 from uvms.controller.kinematics import robot_description, tool_pose_body
+from uvms.controller.law import Law
 from uvms.controller.ppc import ControllerInput, PPCParams, ppc_init, ppc_step
 from uvms.controller.references import compile_reference
 from uvms.rundata import CHANNELS, RunData, column_names
@@ -24,20 +24,8 @@ from uvms.sim.plant import body_frames, plant_step, true_signals
 from uvms.sim.sensors import measure
 
 
-@dataclass(frozen=True)
-class ControllerSetup:
-    """A controller as the loop sees it: init(inp, ref) -> state; step(state, inp, ref) ->
-    (tau (6 + n_joints,), telemetry, state). ``params`` carries the envelope constants."""
-
-    mode: str
-    params: PPCParams
-    init: Callable
-    step: Callable
-    vehicle_dofs: tuple[int, ...]
-
-
-def ppc_controller(params: PPCParams) -> ControllerSetup:
-    return ControllerSetup(mode=params.mode, params=params,
+def ppc_controller(params: PPCParams) -> Law:
+    return Law(mode=params.mode, params=params,
                            init=lambda inp, ref: ppc_init(params, inp, ref),
                            step=lambda st, inp, ref: ppc_step(params, st, inp, ref),
                            vehicle_dofs=tuple(params.vehicle_dofs))
@@ -59,7 +47,7 @@ def controller_tau_max(model, vehicle_dofs) -> np.ndarray:
     return np.concatenate([vehicle_wrench_limits(model)[list(vehicle_dofs)], model.joint_tau_max])
 
 
-def run_closed_loop(plant: PlantSetup, controller: ControllerSetup, scenario,
+def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
                     rng: np.random.Generator, progress: Callable | None = None,
                     snapshot_hz: float = 50.0, stop_on_breach: bool = False) -> RunData:
     """Run ``scenario.duration_s`` of closed loop; returns every logged sample.

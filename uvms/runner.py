@@ -19,7 +19,8 @@ from uvms.controller.design import check_feasibility, ppc_params_from_settings
 from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose_body
 from uvms.controller.references import compile_reference
 from uvms.controller.transforms import orientation_error
-from uvms.loop import ControllerSetup, controller_tau_max, ppc_controller, run_closed_loop
+from uvms.controller.law import Law
+from uvms.loop import controller_tau_max, ppc_controller, run_closed_loop
 
 
 class DesignRefused(Exception):
@@ -35,7 +36,7 @@ class DesignRefused(Exception):
 class Prepared:
     scenario: object
     plant: PlantSetup
-    controller: ControllerSetup
+    controller: Law
     report: object
     rng: np.random.Generator
 
@@ -65,32 +66,33 @@ def design_report(scenario, plant: PlantSetup, params):
         force_filter_hz=params.force_filter_hz)
 
 
-def build_controller(scenario, plant: PlantSetup) -> ControllerSetup:
-    kin, vd = robot_description(scenario.robot.preset)
-    tau_max = controller_tau_max(plant.model, vd)
-    mode = scenario.controller.mode
-    sb = scenario.controller.stiffness_bound_Npm
-    bound = None if sb == "auto" else float(sb)
-    if mode in ("paper", "hardened"):
-        params, _ = ppc_params_from_settings(scenario.controller_settings(), tau_max, kin=kin,
-                                             vehicle_dofs=vd, stiffness_bound_Npm=bound)
+def law_from_settings(settings, tau_max) -> Law:
+    """The control law of a scenario's controller settings (any mode), with the actuator limits
+    of the composition root. What the offline loop and the controller node both run."""
+    kin, vd = robot_description(settings.robot)
+    c = settings.controller
+    bound = None if c.stiffness_bound_Npm == "auto" else float(c.stiffness_bound_Npm)
+    if c.mode in ("paper", "hardened"):
+        params, _ = ppc_params_from_settings(settings, tau_max, kin=kin, vehicle_dofs=vd,
+                                             stiffness_bound_Npm=bound)
         return ppc_controller(params)
     # baselines: the hardened design's bandwidths, filters and inner loop, a classical outer law
     from uvms.controller.baselines import baseline_init, baseline_params_from_ppc, baseline_step
     from uvms.controller.design import default_stiffness_bound
 
-    settings = scenario.controller_settings()
-    hard = settings.model_copy(update={"controller": settings.controller.model_copy(
-        update={"mode": "hardened"})})
+    hard = settings.model_copy(update={"controller": c.model_copy(update={"mode": "hardened"})})
     params, _ = ppc_params_from_settings(hard, tau_max, kin=kin, vehicle_dofs=vd,
                                          stiffness_bound_Npm=bound)
-    kind = "pi" if mode == "baseline-pi" else "impedance"
+    kind = "pi" if c.mode == "baseline-pi" else "impedance"
     bp = baseline_params_from_ppc(params, kind, bound if bound is not None
-                                  else default_stiffness_bound(scenario.robot.preset))
-    return ControllerSetup(mode=mode, params=params,
-                           init=lambda inp, ref: baseline_init(bp, inp, ref),
-                           step=lambda st, inp, ref: baseline_step(bp, st, inp, ref),
-                           vehicle_dofs=tuple(vd))
+                                  else default_stiffness_bound(settings.robot))
+    return Law(mode=c.mode, params=params, init=lambda inp, ref: baseline_init(bp, inp, ref),
+               step=lambda st, inp, ref: baseline_step(bp, st, inp, ref), vehicle_dofs=tuple(vd))
+
+
+def build_controller(scenario, plant: PlantSetup) -> Law:
+    _, vd = robot_description(scenario.robot.preset)
+    return law_from_settings(scenario.controller_settings(), controller_tau_max(plant.model, vd))
 
 
 def prepare(scenario) -> Prepared:

@@ -1,0 +1,315 @@
+"""The controller on the bus (``uvms controller``): the same ``Law`` as the offline loop.
+
+State, reference and ops in; command and telemetry out; a ``params`` queryable (get, or set
+with accept/reject and the reasons). Every State is answered by one Command for the same step
+(lockstep-ready). The supervisor (``controller.supervisor``) decides whether the law's effort is
+sent: disarmed and e-stopped commands carry zero effort. A state that stops arriving stops the
+commands (the plant's watchdog takes over) and raises an event.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import msgspec
+import numpy as np
+
+from uvms.bus.messages import (
+    Command,
+    Event,
+    Ops,
+    ParamsReply,
+    ParamsRequest,
+    Reference,
+    State,
+    Telemetry,
+    tup,
+)
+from uvms.bus.session import BusConfig, BusNode
+
+from .config import ControllerSettings, ReferenceConfig
+from .kinematics import quat_to_rot, tool_pose
+from .law import Law
+from .params import apply_changes, check_live_change, flatten
+from .ppc import CHANNELS, ControllerInput
+from .references import compile_reference
+from .supervisor import Supervisor, apply_op, effort_allowed, on_law_breach, reinitialised
+from .transforms import orientation_error
+
+
+@dataclass
+class ControllerNodeStats:
+    states: int = 0
+    commands: int = 0
+    telemetry: int = 0
+    events: list = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        self.events = []
+
+
+def _shifted(ref_fn: Callable, start_t_s: float) -> Callable:
+    """A reference evaluated at t - start (held at its t = 0 value before the start)."""
+    return lambda t: ref_fn(max(0.0, t - start_t_s))
+
+
+class ControllerNode:
+    """One controller process: bus membership, the law, the supervisor, live parameters."""
+
+    def __init__(self, settings: ControllerSettings, build: Callable[[ControllerSettings], Law],
+                 bus: BusConfig, *, arm: bool = False, telemetry_every: int = 10,
+                 stale_after_s: float = 0.1):
+        self.settings = settings
+        self.build = build
+        self.law = build(settings)
+        self.ref_fn = compile_reference(settings.reference)
+        self.telemetry_every = max(1, int(telemetry_every))
+        self.stale_after_s = stale_after_s
+        self.sup = Supervisor("armed", "armed at start") if arm else Supervisor()
+        self.stats = ControllerNodeStats()
+        self._lock = threading.RLock()  # law, settings, reference, supervisor
+        self._cst = None
+        self._t0 = None
+        self._last_inp: ControllerInput | None = None
+        self._last_e: np.ndarray | None = None
+        self._last_state_wall = None
+        self._stale = False
+        self._rate_hz = 0.0
+        self._inbox: queue.Queue = queue.Queue(maxsize=1)
+        self._stop = threading.Event()
+        self.node = BusNode(bus)
+        n = self.node
+        self.pub_cmd = n.publisher("command", express=True)
+        self.pub_tel = n.publisher("telemetry")
+        self.pub_events = n.publisher("events")
+        n.subscribe("state", self._on_state)
+        n.subscribe("ops", self._on_ops)
+        n.subscribe("reference", self._on_reference)
+        n.queryable("params", self._on_params)
+        n.declare_alive("controller")
+        n.watch_alive("*", self._on_alive)
+        self._worker = threading.Thread(target=self._work, name="controller-law", daemon=True)
+        self._watchdog = threading.Thread(target=self._watch, name="controller-watchdog",
+                                          daemon=True)
+
+    # -- lifecycle --------------------------------------------------------------------------------
+
+    def warm_up(self) -> None:
+        """Run the law once on a made-up input so that its compiled kernels are loaded before the
+        first real state (a first step paying the load would stall a real-time plant)."""
+        n = self.law.params.kin.n_joints
+        inp = ControllerInput(0.0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(6),
+                              np.zeros(n), np.zeros(n), 1.0)
+        try:
+            ref = self.ref_fn(0.0)
+            st = self.law.init(inp, ref)
+            self.law.step(st, inp, ref)
+        except Exception:  # warm-up only: the real first step will report any problem
+            pass
+
+    def start(self) -> None:
+        self.warm_up()
+        self._worker.start()
+        self._watchdog.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        self.stop()
+        if self._worker.is_alive():
+            self._worker.join(timeout=2.0)
+        if self._watchdog.is_alive():
+            self._watchdog.join(timeout=2.0)
+        self.node.close()
+
+    def event(self, kind: str, severity: str, text: str, t_s: float = 0.0) -> None:
+        self.stats.events.append((kind, severity, text))
+        try:
+            self.pub_events.put(Event(robot=self.node.robot, t_s=t_s, seq=self.pub_events.next_seq(),
+                                      kind=kind, severity=severity, text=text, source="controller"))
+        except Exception:
+            pass
+
+    # -- inputs (Zenoh's threads: hand over, never block) ---------------------------------------
+
+    def _on_state(self, msg: State) -> None:
+        try:
+            self._inbox.put_nowait(msg)
+        except queue.Full:  # keep the newest state: drop the one not yet processed
+            try:
+                self._inbox.get_nowait()
+            except queue.Empty:
+                pass
+            self._inbox.put_nowait(msg)
+
+    def _on_ops(self, ops: Ops) -> None:
+        with self._lock:
+            breached = self._cst is not None and getattr(self._cst, "breach", None) is not None
+            fresh = self._last_state_wall is not None and not self._stale
+            d = apply_op(self.sup, ops.op, state_fresh=fresh, law_breached=bool(breached))
+            before = self.sup.state
+            self.sup = d.supervisor
+        self.event("audit", "info" if d.accepted else "warning",
+                   f"{ops.op} by {ops.by or '?'}: {'accepted' if d.accepted else 'refused'} "
+                   f"({d.reason}); {before} -> {self.sup.state}", ops.t_s)
+
+    def _on_alive(self, role: str, alive: bool) -> None:
+        if role != "controller":
+            self.event("liveliness", "info" if alive else "alarm",
+                       f"{role} {'appeared' if alive else 'lost'}")
+
+    def _errors_for(self, inp: ControllerInput, ref) -> np.ndarray:
+        """The level-I errors (eq. 8) of a measurement against a reference."""
+        kin = self.law.params.kin
+        p, R = tool_pose(kin, inp.p_world_vehicle_m, quat_to_rot(inp.q_world_vehicle),
+                         inp.q_joints_rad)
+        return np.r_[inp.f_meas_N - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1],
+                     orientation_error(R, ref.R_world_desired)]
+
+    def _on_reference(self, msg: Reference) -> None:
+        try:
+            cfg = ReferenceConfig.model_validate(
+                _tupled(msgspec.to_builtins({"force": msg.force, "path": msg.path,
+                                             "orientation": msg.orientation})))
+        except Exception as exc:  # a reference the controller's model refuses
+            self.event("reference", "warning", f"reference refused: {exc}", msg.t_s)
+            return
+        fn = _shifted(compile_reference(cfg), msg.start_t_s)
+        with self._lock:
+            inp, t0 = self._last_inp, self._t0
+            reasons = []
+            if inp is not None and t0 is not None and effort_allowed(self.sup):
+                e_new = self._errors_for(inp, fn(inp.t_s))
+                P = self.law.params
+                from .params import envelope_check
+
+                reasons = envelope_check(P.M_lower, P.M_upper, P.rho_inf, P.decay, e_new,
+                                         inp.t_s - t0)
+            if not reasons:
+                self.ref_fn = fn
+                self.settings = self.settings.model_copy(update={"reference": cfg})
+        if reasons:
+            self.event("reference", "warning", "reference refused: " + "; ".join(reasons), msg.t_s)
+        else:
+            self.event("reference", "info", f"new reference from t = {msg.start_t_s:g} s", msg.t_s)
+
+    def _on_params(self, req: ParamsRequest) -> ParamsReply:
+        with self._lock:
+            if req.op == "get":
+                return self._reply(True, [])
+            armed = effort_allowed(self.sup)
+            new, reasons = apply_changes(self.settings, dict(req.changes), armed=armed)
+            law = None
+            if new is not None:
+                try:
+                    law = self.build(new)
+                except (ValueError, TypeError) as exc:
+                    reasons = [str(exc)]
+            if law is not None and armed and self._last_inp is not None and self._t0 is not None:
+                reasons = check_live_change(law.params, self._last_e, self._last_inp.t_s - self._t0)
+            accepted = law is not None and not reasons
+            if accepted:
+                self.settings, self.law = new, law
+            reply = self._reply(accepted, reasons)
+        self.event("audit", "info" if accepted else "warning",
+                   f"params set by {req.by or '?'}: {dict(req.changes)} "
+                   f"{'accepted' if accepted else 'refused: ' + '; '.join(reasons)}", req.t_s)
+        return reply
+
+    def _reply(self, accepted: bool, reasons: list[str]) -> ParamsReply:
+        params = {k: v for k, v in flatten(self.settings).items()}
+        return ParamsReply(robot=self.node.robot, t_s=time.time(), accepted=accepted,
+                           reasons=reasons if not accepted else [], params=params)
+
+    # -- the loop ---------------------------------------------------------------------------------
+
+    def _work(self) -> None:
+        last_wall = None
+        while not self._stop.is_set():
+            try:
+                msg = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            now = time.monotonic()
+            if last_wall is not None:
+                dt = now - last_wall
+                if dt > 0:
+                    self._rate_hz = 0.95 * self._rate_hz + 0.05 / dt if self._rate_hz else 1.0 / dt
+            last_wall = now
+            self._last_state_wall = now
+            if self._stale:
+                self._stale = False
+                self.event("watchdog", "info", "state stream back", msg.t_s)
+            try:
+                self._answer(msg)
+            except Exception as exc:  # never die silently: say it, keep serving
+                self.event("error", "alarm", f"controller step failed: {type(exc).__name__}: {exc}",
+                           msg.t_s)
+
+    def _answer(self, msg: State) -> None:
+        inp = ControllerInput(msg.t_s, np.array(msg.p_world_vehicle_m), np.array(msg.q_world_vehicle),
+                              np.array(msg.nu_body), np.array(msg.q_joints_rad),
+                              np.array(msg.qd_joints_radps), msg.f_meas_N)
+        with self._lock:
+            ref = self.ref_fn(inp.t_s)
+            if self._cst is None or self.sup.needs_reinit:
+                self._cst = self.law.init(inp, ref)
+                self._t0 = inp.t_s
+                self.sup = reinitialised(self.sup)
+            tau, tel, self._cst = self.law.step(self._cst, inp, ref)
+            if tel.new_breach:
+                self.sup = on_law_breach(self.sup, str(tel.breach_channel))
+            allowed = effort_allowed(self.sup)
+            state = self.sup.state
+            self._last_inp = inp
+            self._last_e = np.asarray(tel.e, dtype=float)
+            P = self.law.params
+        if tel.new_breach:
+            self.event("breach", "alarm", f"breach on {tel.breach_channel} (value "
+                       f"{tel.breach_value:.4g}) at t = {tel.breach_t_s:.3f} s: {P.breach_action}",
+                       inp.t_s)
+        tau = np.asarray(tau, dtype=float) if allowed else np.zeros(len(tau))
+        if not np.all(np.isfinite(tau)):  # belt and braces: never NaN to an actuator
+            tau = np.zeros(len(tau))
+        mode = ("estop" if state == "estop" else "disarmed" if state == "disarmed" else
+                "breach-safe" if tel.mode != "tracking" else "tracking")
+        self.pub_cmd.put(Command(robot=self.node.robot, t_s=inp.t_s, seq=self.pub_cmd.next_seq(),
+                                 tau=tup(tau), state_seq=msg.seq, step=msg.step, mode=mode,
+                                 armed=allowed))
+        self.stats.states += 1
+        self.stats.commands += 1
+        if msg.step % self.telemetry_every == 0:
+            rho = np.asarray(tel.rho, dtype=float)
+            self.pub_tel.put(Telemetry(
+                robot=self.node.robot, t_s=inp.t_s, seq=self.pub_tel.next_seq(), e=tup(tel.e),
+                rho=tup(rho), lo=tup(-np.asarray(P.M_lower) * rho), hi=tup(np.asarray(P.M_upper) * rho),
+                xi=tup(tel.xi), e_zeta=tup(tel.e_zeta), rho_zeta=tup(tel.rho_zeta),
+                f_filt_N=float(tel.f_filt_N), breach=bool(tel.breach),
+                breach_channel=tel.breach_channel, breach_t_s=tel.breach_t_s,
+                breach_value=tel.breach_value, controller_state=state,
+                loop_rate_hz=float(self._rate_hz)))
+            self.stats.telemetry += 1
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.02):
+            last = self._last_state_wall
+            if last is not None and not self._stale and time.monotonic() - last > self.stale_after_s:
+                self._stale = True
+                self.event("watchdog", "alarm",
+                           f"no state for {self.stale_after_s * 1e3:.0f} ms: commanding stopped")
+
+
+def _tupled(x):
+    if isinstance(x, dict):
+        return {k: _tupled(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return tuple(_tupled(v) for v in x)
+    return x
+
+
+__all__ = ["ControllerNode", "CHANNELS"]

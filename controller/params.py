@@ -1,0 +1,116 @@
+"""Live parameter changes (the controller's ``params`` queryable), as pure functions.
+
+A change is a set of dotted scenario paths (``performance.force.rho_inf``,
+``controller.force_filter_hz``...) with new values. It is applied all or nothing, validated by
+the same typed models as a scenario file, and, while the controller runs, it must keep every
+current error strictly inside its *new* envelope at the current time (eq. 11): a change that
+would put the robot in breach the moment it lands is refused, with the channel and the numbers.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from .config import ControllerSettings
+from .performance import rho as rho_fn
+from .ppc import CHANNELS
+
+#: the sections a live change may touch (references travel on their own topic)
+SETTABLE = ("performance", "controller")
+#: keys that only a disarmed controller may change
+DISARMED_ONLY = ("controller.mode",)
+
+
+def flatten(settings: ControllerSettings) -> dict[str, Any]:
+    """The settable parameters as dotted path -> value (numbers, lists of numbers, strings)."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        elif isinstance(value, (list, tuple)):
+            out[prefix] = [float(v) for v in value]
+        elif isinstance(value, bool):
+            out[prefix] = float(value)
+        elif isinstance(value, (int, float)):
+            out[prefix] = float(value)
+        else:
+            out[prefix] = str(value)
+
+    data = settings.model_dump(mode="python")
+    for section in SETTABLE:
+        walk(section, data[section])
+    return out
+
+
+def apply_changes(settings: ControllerSettings, changes: dict[str, Any], *,
+                  armed: bool) -> tuple[ControllerSettings | None, list[str]]:
+    """The settings with ``changes`` applied, or None and the reasons (one per broken rule)."""
+    reasons: list[str] = []
+    data = settings.model_dump(mode="python")
+    known = flatten(settings)
+    for path, value in changes.items():
+        if path.split(".")[0] not in SETTABLE:
+            reasons.append(f"{path}: not a live parameter (allowed: {', '.join(s + '.*' for s in SETTABLE)}; "
+                           "references go on the reference topic)")
+            continue
+        if armed and path in DISARMED_ONLY:
+            reasons.append(f"{path}: can only change while disarmed")
+            continue
+        parts = path.split(".")
+        node = data
+        for p in parts[:-1]:
+            if not isinstance(node, dict) or p not in node:
+                node = None
+                break
+            node = node[p]
+        if node is None or not isinstance(node, dict) or (parts[-1] not in node and path not in known):
+            near = sorted(k for k in known if k.startswith(parts[0]))
+            reasons.append(f"{path}: unknown parameter; known: {', '.join(near)}")
+            continue
+        node[parts[-1]] = copy.deepcopy(value)
+    if reasons:
+        return None, reasons
+    try:
+        new = ControllerSettings.model_validate(_retuple(data))
+    except ValidationError as exc:
+        for err in exc.errors():
+            loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in ("auto", "table")))
+            reasons.append(f"{loc}: {err['msg']}")
+        return None, reasons
+    return new, []
+
+
+def _retuple(data: Any) -> Any:
+    """model_dump gives lists; the strict models want tuples for fixed-length arrays."""
+    if isinstance(data, dict):
+        return {k: _retuple(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return tuple(_retuple(v) for v in data)
+    return data
+
+
+def envelope_check(M_lower, M_upper, rho_inf, decay, e_now, t_since_start_s: float) -> list[str]:
+    """Reasons why the current errors would not lie strictly inside the new envelopes (eq. 11)."""
+    reasons = []
+    for i, ch in enumerate(CHANNELS):
+        r = float(rho_fn(t_since_start_s, M_lower[i], M_upper[i], rho_inf[i], decay[i]))
+        lo, hi = -M_lower[i] * r, M_upper[i] * r
+        e = float(e_now[i])
+        if not (lo < e < hi):
+            reasons.append(f"envelope {ch}: the current error {e:.4g} would lie outside the new "
+                           f"envelope ({lo:.4g}, {hi:.4g}) at t = {t_since_start_s:.3f} s (eq. 11)")
+    return reasons
+
+
+def check_live_change(params_new, e_now: np.ndarray | None, t_since_start_s: float | None) -> list[str]:
+    """The envelope check of a rebuilt PPCParams against the current errors (none when idle)."""
+    if e_now is None or t_since_start_s is None:
+        return []
+    return envelope_check(params_new.M_lower, params_new.M_upper, params_new.rho_inf,
+                          params_new.decay, e_now, t_since_start_s)

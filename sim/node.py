@@ -1,0 +1,230 @@
+"""The plant on the bus (``uvms sim``): the same pure step functions as the offline loop.
+
+At each control sample k the node samples the sensors, publishes ``State`` (step k) and
+``Truth``, takes the controller's ``Command`` and integrates the plant over one control period.
+
+- **lockstep**: it waits for the command that answers step k before stepping (deterministic:
+  the time series equals ``uvms run`` for the same scenario and seed);
+- **real time**: it is paced by the wall clock and applies the latest command.
+
+Watchdog: when the command in hand is older than ``command_timeout_s`` (default 3 control
+periods) or comes from a disarmed or e-stopped controller, the plant goes safe: zero thrust and
+the joints braked (a damping torque ``-b qd`` up to the actuator limit, what a joint brake does),
+and says so in an event. A command with NaN never reaches an actuator (``plant_step`` zeroes it).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uvms.bus.messages import Command, Event, Ops, State, Truth, tup
+from uvms.bus.session import BusConfig, BusNode
+from uvms.sim.current import current_world
+from uvms.sim.plant import PlantSetup, PlantState, plant_step, true_signals
+from uvms.sim.sensors import measure
+
+#: joint brake damping of the safe state, N m s/rad (clipped at each joint's torque limit)
+BRAKE_NMS = 2.0
+
+
+def safe_command(setup: PlantSetup, x: np.ndarray, brake_Nms: float = BRAKE_NMS) -> np.ndarray:
+    """The plant's own safe effort: no thrust, joints braked."""
+    n = setup.model.n_joints
+    qd = x[13 + n:13 + 2 * n]
+    tau = np.zeros(6 + n)
+    tau[6:] = np.clip(-brake_Nms * qd, -setup.model.joint_tau_max, setup.model.joint_tau_max)
+    return tau
+
+
+@dataclass
+class PlantNodeStats:
+    """What the node counted (for tests, benchmarks and the final report)."""
+
+    steps: int = 0
+    safe_steps: int = 0
+    commands: int = 0
+    stale_commands: int = 0
+    lockstep_timeouts: int = 0
+    deadline_misses: int = 0
+    late_s: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+
+
+class PlantNode:
+    """One plant process's bus membership and loop (``run``)."""
+
+    def __init__(self, setup: PlantSetup, rng: np.random.Generator, bus: BusConfig, *,
+                 lockstep: bool = False, command_timeout_periods: float = 3.0,
+                 lockstep_timeout_s: float = 5.0, true_errors=None):
+        self.setup = setup
+        self.rng = rng
+        self.lockstep = lockstep
+        self.period = setup.control_period_s
+        self.command_timeout_s = command_timeout_periods * self.period
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.true_errors = true_errors  # callable(state, t) -> e (6,), from the composition root
+        self.stats = PlantNodeStats()
+        self._cmd: Command | None = None
+        self._cmd_wall = 0.0
+        self._cmd_cv = threading.Condition()
+        self._paused = False
+        self._stop = threading.Event()
+        self._safe = False
+        self.node = BusNode(bus)
+        n = self.node
+        self.pub_state = n.publisher("state", express=True)
+        self.pub_truth = n.publisher("truth")
+        self.pub_events = n.publisher("events")
+        n.subscribe("command", self._on_command)
+        n.subscribe("ops", self._on_ops)
+        n.declare_alive("plant")
+        n.watch_alive("controller", self._on_alive)
+
+    # -- callbacks (Zenoh's thread: never block) ------------------------------------------------
+
+    def _on_command(self, cmd: Command) -> None:
+        with self._cmd_cv:
+            self._cmd = cmd
+            self._cmd_wall = time.monotonic()
+            self.stats.commands += 1
+            self._cmd_cv.notify_all()
+
+    def _on_ops(self, ops: Ops) -> None:
+        if ops.op == "pause":
+            self._paused = True
+        elif ops.op == "resume":
+            self._paused = False
+
+    def _on_alive(self, role: str, alive: bool) -> None:
+        self.event("liveliness", "info" if alive else "alarm",
+                   f"{role} {'appeared' if alive else 'lost'}")
+
+    def event(self, kind: str, severity: str, text: str) -> None:
+        self.stats.events.append((kind, severity, text))
+        try:
+            self.pub_events.put(Event(robot=self.node.robot, t_s=self._t, seq=self.pub_events.next_seq(),
+                                      kind=kind, severity=severity, text=text, source="plant"))
+        except Exception:  # an event must never stop the plant
+            pass
+
+    # -- the loop -----------------------------------------------------------------------------------
+
+    _t = 0.0
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cmd_cv:
+            self._cmd_cv.notify_all()
+
+    def close(self) -> None:
+        self.node.close()
+
+    def _publish(self, k: int, st: PlantState, meas, true) -> int:
+        seq = self.pub_state.next_seq()
+        self.pub_state.put(State(
+            robot=self.node.robot, t_s=st.t_s, seq=seq, step=k,
+            p_world_vehicle_m=tup(meas.p_world_vehicle_m), q_world_vehicle=tup(meas.q_world_vehicle),
+            nu_body=tup(meas.nu_body), q_joints_rad=tup(meas.q_joints_rad),
+            qd_joints_radps=tup(meas.qd_joints_radps), f_meas_N=float(meas.f_meas_N),
+            f_cells_N=None if meas.f_cells_N is None else tup(meas.f_cells_N)))
+        e = self.true_errors(st) if self.true_errors is not None else np.zeros(6)
+        vc, _ = current_world(st.t_s, self.setup.current, st.current)
+        n = self.setup.model.n_joints
+        self.pub_truth.put(Truth(
+            robot=self.node.robot, t_s=st.t_s, seq=self.pub_truth.next_seq(),
+            f_true_N=float(st.contact[0]), p_world_tool_m=tup(st.contact[4:7]), e_true=tup(e),
+            u_thrust_N=tup(st.x[13 + 2 * n:]), current_world_mps=tup(vc)))
+        return seq
+
+    def _command_for(self, k: int, st: PlantState) -> np.ndarray:
+        """The effort to apply over sample k (waits in lockstep); the safe effort if none is fit."""
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        with self._cmd_cv:
+            if self.lockstep or k == 0:  # real time too waits for the very first answer
+                while not self._stop.is_set() and (self._cmd is None or self._cmd.step < k):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        self.stats.lockstep_timeouts += 1
+                        break
+                    self._cmd_cv.wait(left)
+            cmd, age = self._cmd, time.monotonic() - self._cmd_wall
+        fresh = cmd is not None and (cmd.step == k if self.lockstep or k == 0
+                                     else age <= self.command_timeout_s)
+        if cmd is not None and not fresh and not self.lockstep:
+            self.stats.stale_commands += 1
+        usable = fresh and cmd.armed and cmd.mode in ("tracking", "breach-safe")
+        if usable:
+            if self._safe:
+                self._safe = False
+                self.event("watchdog", "info", f"commands resumed at t = {st.t_s:.3f} s")
+            return np.asarray(cmd.tau, dtype=float)
+        if not self._safe:
+            self._safe = True
+            why = ("no command" if cmd is None else
+                   f"controller {cmd.mode}" if fresh else
+                   f"command {age * 1e3:.1f} ms old (timeout {self.command_timeout_s * 1e3:.1f} ms)")
+            self.event("watchdog", "warning" if cmd is not None and fresh else "alarm",
+                       f"plant safe at t = {st.t_s:.3f} s: {why}: zero thrust, joints braked")
+        self.stats.safe_steps += 1
+        return safe_command(self.setup, st.x)
+
+    def wait_for_controller(self, timeout_s: float = 10.0) -> bool:
+        """Wait until a controller is alive and subscribed to our state (a State published before
+        that is lost, and in lockstep the plant would then wait for its command in vain)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if self.node.is_alive("controller") and self.pub_state.matching:
+                return True
+            time.sleep(0.005)
+        return False
+
+    def run(self, n_samples: int) -> PlantState:
+        """Run ``n_samples`` control samples (or until ``stop()``); returns the final state."""
+        s = self.setup
+        st, sst = s.state0, s.sensor_state0
+        wall_next = time.monotonic()
+        k = 0
+        while k < n_samples and not self._stop.is_set():
+            if self._paused:
+                time.sleep(self.period)
+                wall_next = time.monotonic()
+                continue
+            self._t = st.t_s
+            true = true_signals(s.model, st)
+            meas, sst = measure(true, s.sensor_kind, s.noise, s.loadcells, sst, self.period,
+                                self.rng)
+            self._publish(k, st, meas, true)
+            tau = self._command_for(k, st)
+            if k == 0:
+                wall_next = time.monotonic()  # the clock starts with the first answered sample
+            if k == n_samples - 1:
+                k += 1
+                break
+            st = plant_step(s.model, st, tau, s.step, s.current, self.rng)
+            k += 1
+            self.stats.steps = k
+            if not self.lockstep:
+                wall_next += self.period
+                late = time.monotonic() - wall_next
+                if late > 0:  # this sample overran its period: a deadline miss
+                    self.stats.deadline_misses += 1
+                    self.stats.late_s.append(late)
+                    if late > self.period:
+                        wall_next = time.monotonic()  # do not try to catch up a backlog
+                else:
+                    _sleep_until(wall_next)
+        self.stats.steps = k
+        return st
+
+
+def _sleep_until(t_wall: float) -> None:
+    """Sleep, then spin the last 0.3 ms (time.sleep alone overshoots by ~0.1 ms on Linux)."""
+    left = t_wall - time.monotonic()
+    if left > 3e-4:
+        time.sleep(left - 3e-4)
+    while time.monotonic() < t_wall:
+        pass

@@ -1,0 +1,180 @@
+"""Composition of the bus processes: ``uvms sim``, ``uvms controller`` and ``uvms up``.
+
+The nodes (``sim.node``, ``controller.node``) wrap the very step functions of the offline loop;
+this module builds them from a scenario, exactly as ``uvms run`` does, so that a lockstep run
+over the bus equals the offline run for the same scenario and seed.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from uvms.bus.session import BusConfig, BusNode
+from uvms.compose import plant_from_scenario
+from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose_body
+from uvms.controller.references import compile_reference
+from uvms.controller.transforms import orientation_error
+from uvms.loop import controller_tau_max
+from uvms.runner import law_from_settings
+from uvms.sim.dynamics import build_model
+from uvms.sim.presets import preset
+
+
+def true_error_function(scenario):
+    """e(t) of eq. 8 from the plant's truth (for the Truth topic), as the offline loop logs it."""
+    kin, _ = robot_description(scenario.robot.preset)
+    ref_fn = compile_reference(scenario.reference)
+
+    def e_true(st) -> np.ndarray:
+        x = st.x
+        n = kin.n_joints
+        ref = ref_fn(st.t_s)
+        _, R_bt = tool_pose_body(kin, x[7:7 + n])
+        e_o = orientation_error(quat_to_rot(x[3:7]) @ R_bt, ref.R_world_desired)
+        p = st.contact[4:7]
+        return np.r_[st.contact[0] - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1], e_o]
+
+    return e_true
+
+
+def plant_node(scenario, bus: BusConfig, lockstep: bool, command_timeout_periods: float = 3.0):
+    from uvms.sim.node import PlantNode
+
+    rng = np.random.default_rng(scenario.seed)
+    setup = plant_from_scenario(scenario, rng)
+    return PlantNode(setup, rng, bus, lockstep=lockstep,
+                     command_timeout_periods=command_timeout_periods,
+                     true_errors=true_error_function(scenario))
+
+
+def controller_node(scenario, bus: BusConfig, arm: bool, telemetry_every: int = 10):
+    from uvms.controller.node import ControllerNode
+
+    _, vd = robot_description(scenario.robot.preset)
+    # the actuator limits are the rig's (here: the preset's thrusters and joints), as offline
+    tau_max = controller_tau_max(build_model(preset(scenario.robot.preset)), vd)
+    return ControllerNode(scenario.controller_settings(), lambda s: law_from_settings(s, tau_max),
+                          bus, arm=arm, telemetry_every=telemetry_every)
+
+
+def n_samples_of(scenario) -> int:
+    return int(round(scenario.duration_s / scenario.timing.control_period_s)) + 1
+
+
+def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float) -> int:
+    node = plant_node(scenario, bus, lockstep, timeout_periods)
+    _stop_on_signals(node.stop)
+    try:
+        if not node.wait_for_controller(timeout_s=10.0):
+            print("plant: no controller after 10 s; starting anyway (the watchdog keeps the plant safe)",
+                  file=sys.stderr, flush=True)
+        node.run(n_samples_of(scenario))
+        s = node.stats
+        print(f"plant: {s.steps} samples, {s.safe_steps} safe, {s.commands} commands, "
+              f"{s.deadline_misses} deadline misses", flush=True)
+    finally:
+        node.close()
+    return 0
+
+
+def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int) -> int:
+    node = controller_node(scenario, bus, arm, telemetry_every)
+    done = threading.Event()
+    _stop_on_signals(done.set)
+    node.start()
+    try:
+        while not done.wait(0.2):
+            pass
+    finally:
+        node.close()
+        s = node.stats
+        print(f"controller: {s.states} states answered, {s.telemetry} telemetry", flush=True)
+    return 0
+
+
+def _stop_on_signals(fn) -> None:
+    def handler(signum, frame):  # noqa: ARG001
+        fn()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, handler)
+        except ValueError:  # not the main thread (tests)
+            pass
+
+
+def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, duration: float | None,
+       status_every_s: float = 1.0, stream=sys.stdout) -> int:
+    """The embedded default: plant and controller as processes on loopback, watched from here.
+
+    This process listens on the rendezvous endpoint; the children connect to it. Ctrl-C (or the
+    end of the scenario) stops everything; no process is left behind.
+    """
+    from uvms.bus.session import DEFAULT_ENDPOINT, free_port
+
+    if bus.listen == (DEFAULT_ENDPOINT,) and bus.connect == (DEFAULT_ENDPOINT,) and bus.config_file is None:
+        # the embedded default: a private rendezvous on a free loopback port, so that two
+        # `uvms up` (or a stray peer on 7447) never cross-talk
+        bus = BusConfig.local(free_port(), robot=bus.robot)
+    exe = Path(sys.executable).with_name("uvms")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "uvms.cli"]
+    common = ["--scenario", scenario_ref]
+    for s in sets or ():
+        common += ["--set", s]
+    if duration is not None:
+        common += ["--duration", repr(duration)]
+    ep = bus.listen[0]
+    busargs = ["--connect", ep, "--listen", ep.rsplit(":", 1)[0] + ":0", "--robot", bus.robot]
+    watcher = BusNode(bus)
+    last = {"tel": None, "truth": None}
+    events: list = []
+    watcher.subscribe("telemetry", lambda m: last.__setitem__("tel", m))
+    watcher.subscribe("truth", lambda m: last.__setitem__("truth", m))
+    watcher.subscribe("events", lambda m: events.append(m))
+    watcher.declare_alive("server")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    procs = []
+    stopping = threading.Event()
+    _stop_on_signals(stopping.set)
+    try:
+        procs.append(subprocess.Popen(cmd + ["controller", *common, *busargs, "--arm"], env=env))
+        watcher.wait_for_peers(1, timeout_s=10.0)
+        procs.append(subprocess.Popen(cmd + ["sim", *common, *busargs]
+                                      + (["--lockstep"] if lockstep else []), env=env))
+        print(f"uvms up: plant and controller on {ep} (robot {bus.robot}); Ctrl-C stops",
+              file=stream, flush=True)
+        t_last = 0.0
+        while not stopping.is_set() and procs[1].poll() is None:
+            time.sleep(0.05)
+            while events:
+                e = events.pop(0)
+                print(f"  [{e.severity}] {e.source}: {e.text}", file=stream, flush=True)
+            if time.monotonic() - t_last >= status_every_s and last["tel"] is not None:
+                t_last = time.monotonic()
+                tel, tr = last["tel"], last["truth"]
+                f = f"f = {tr.f_true_N:.3f} N" if tr is not None else ""
+                print(f"  t = {tel.t_s:7.2f} s  {tel.controller_state:<11} {f}  "
+                      f"e_y = {tel.e[1] * 1e3:+.1f} mm  e_z = {tel.e[2] * 1e3:+.1f} mm  "
+                      f"loop {tel.loop_rate_hz:.0f} Hz", file=stream, flush=True)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        watcher.close()
+    codes = [p.returncode for p in procs]
+    print(f"uvms up: stopped (exit codes {codes})", file=stream, flush=True)
+    return 0 if all(c == 0 for c in codes) or stopping.is_set() else 1
