@@ -81,7 +81,8 @@ class ControllerNode:
         self._rate_hz = 0.0
         self._inbox: queue.Queue = queue.Queue(maxsize=1)
         self._stop = threading.Event()
-        self.node = BusNode(bus)
+        self._bad_seen: dict[str, int] = {}
+        self.node = BusNode(bus, on_bad=self._on_bad)
         n = self.node
         self.pub_cmd = n.publisher("command", express=True)
         self.pub_tel = n.publisher("telemetry")
@@ -126,6 +127,13 @@ class ControllerNode:
         if self._watchdog.is_alive():
             self._watchdog.join(timeout=2.0)
         self.node.close()
+
+    def _on_bad(self, topic: str, reason: str) -> None:
+        """A malformed message was dropped: count it, report the 1st, 10th, 100th..."""
+        n = self._bad_seen.get(topic, 0) + 1
+        self._bad_seen[topic] = n
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            self.event("bad-message", "warning", f"{topic}: dropped {n} malformed message(s); last: {reason}")
 
     def event(self, kind: str, severity: str, text: str, t_s: float = 0.0) -> None:
         self.stats.events.append((kind, severity, text))

@@ -74,7 +74,8 @@ class PlantNode:
         self._paused = False
         self._stop = threading.Event()
         self._safe = False
-        self.node = BusNode(bus)
+        self._bad_seen: dict[str, int] = {}
+        self.node = BusNode(bus, on_bad=self._on_bad)
         n = self.node
         self.pub_state = n.publisher("state", express=True)
         self.pub_truth = n.publisher("truth")
@@ -102,6 +103,13 @@ class PlantNode:
     def _on_alive(self, role: str, alive: bool) -> None:
         self.event("liveliness", "info" if alive else "alarm",
                    f"{role} {'appeared' if alive else 'lost'}")
+
+    def _on_bad(self, topic: str, reason: str) -> None:
+        """A malformed message was dropped: count it, report the 1st, 10th, 100th..."""
+        n = self._bad_seen.get(topic, 0) + 1
+        self._bad_seen[topic] = n
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            self.event("bad-message", "warning", f"{topic}: dropped {n} malformed message(s); last: {reason}")
 
     def event(self, kind: str, severity: str, text: str) -> None:
         self.stats.events.append((kind, severity, text))

@@ -1,0 +1,264 @@
+"""The system as processes on a real Zenoh bus (loopback): lockstep equals offline, watchdogs,
+liveliness, bad messages, and `uvms up` starting and stopping cleanly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uvms.bus.messages import Ops, ParamsRequest
+from uvms.bus.session import BusConfig, BusNode, free_port
+from uvms.compose import plant_from_scenario
+from uvms.loop import run_closed_loop
+from uvms.runner import build_controller
+from uvms.scenario import load_scenario, with_overrides
+
+UVMS = Path(sys.executable).with_name("uvms")
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+class Collector:
+    """A test-side bus member recording every message of some topics."""
+
+    def __init__(self, port: int, topics=("truth", "events", "telemetry", "command", "state")):
+        self.node = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)))
+        self.got = {t: [] for t in topics}
+        self.lock = threading.Lock()
+        for t in topics:
+            self.node.subscribe(t, lambda m, t=t: self._add(t, m))
+        self.node.watch_alive("*")
+
+    def _add(self, topic, msg):
+        with self.lock:
+            self.got[topic].append(msg)
+
+    def events(self, kind=None):
+        with self.lock:
+            return [e for e in self.got["events"] if kind is None or e.kind == kind]
+
+    def wait(self, pred, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self):
+        self.node.close()
+
+
+def spawn(*args, port):
+    ep = f"tcp/127.0.0.1:{port}"
+    return subprocess.Popen([str(UVMS), *args, "--connect", ep, "--listen", "tcp/127.0.0.1:0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def rendezvous(port):
+    """The test process holds the rendezvous endpoint (as `uvms up` does)."""
+    return BusNode(BusConfig.local(port))
+
+
+def stop(*procs):
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    outs = []
+    for p in procs:
+        try:
+            outs.append(p.communicate(timeout=15))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            outs.append(p.communicate())
+    return outs
+
+
+def test_lockstep_over_the_bus_equals_the_offline_run():
+    """Same scenario, same seed: the plant's true force and the controller's efforts through
+    Zenoh are bit-identical to `uvms run`'s (msgpack carries float64 exactly)."""
+    duration = 1.0
+    s = with_overrides(load_scenario("paper-sim"), {"duration_s": duration})
+    rng = np.random.default_rng(s.seed)
+    offline = run_closed_loop(plant_from_scenario(s, rng), build_controller(s, plant_from_scenario(
+        s, np.random.default_rng(s.seed))), s, rng)
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port)
+    ctrl = spawn("controller", "--scenario", "paper-sim", "--duration", str(duration), "--arm",
+                 "--telemetry-every", "1", port=port)
+    plant = spawn("sim", "--scenario", "paper-sim", "--duration", str(duration), "--lockstep",
+                  port=port)
+    try:
+        plant.wait(timeout=120)
+        n = offline.n_samples
+        assert col.wait(lambda: len(col.got["truth"]) >= n and len(col.got["command"]) >= n - 1)
+    finally:
+        (p_out, p_err), (c_out, c_err) = stop(plant, ctrl)
+        col.close()
+        hub.close()
+    assert plant.returncode == 0, p_err
+    truth = sorted(col.got["truth"], key=lambda m: m.seq)
+    assert [m.seq for m in truth] == list(range(n))  # exactly one Truth per sample, none lost
+    f_bus = np.array([m.f_true_N for m in truth])
+    np.testing.assert_array_equal(f_bus, offline.columns["f_N"])
+    cmds = {m.step: m for m in col.got["command"]}
+    tau_off = offline.columns["tau_1"]
+    np.testing.assert_array_equal([cmds[k].tau[0] for k in range(n - 1)], tau_off[:n - 1])
+    assert "0 safe" in p_out  # the watchdog never had to step in
+
+
+def test_sigkill_of_the_controller_puts_the_plant_safe_within_the_timeout():
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("events", "truth", "command"))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
+    try:
+        assert col.wait(lambda: len(col.got["command"]) > 500), "no closed loop"
+        t_kill = time.monotonic()
+        ctrl.send_signal(signal.SIGKILL)
+        assert col.wait(lambda: any("plant safe" in e.text for e in col.events("watchdog")), 5.0)
+        seen = time.monotonic() - t_kill
+        # the plant went safe, and says why; liveliness reports the controller lost
+        wd = [e for e in col.events("watchdog") if "plant safe" in e.text][-1]
+        assert wd.source == "plant" and "joints braked" in wd.text
+        assert col.wait(lambda: any(e.source == "plant" and "controller lost" in e.text
+                                    for e in col.events("liveliness")), 2.0)
+        assert seen < 1.0
+        # and the thrusters really are spinning down: the last thrusts decay towards zero
+        time.sleep(0.5)
+        with col.lock:
+            u = np.array(col.got["truth"][-1].u_thrust_N)
+        assert np.max(np.abs(u)) < 1.0
+    finally:
+        stop(plant, ctrl)
+        col.close()
+        hub.close()
+
+
+def test_sigkill_of_the_plant_is_seen_by_the_controller():
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("events", "telemetry"))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
+    try:
+        assert col.wait(lambda: len(col.got["telemetry"]) > 20)
+        plant.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        assert col.wait(lambda: any(e.source == "controller" and "plant lost" in e.text
+                                    for e in col.events("liveliness")), 2.0)
+        assert col.wait(lambda: any(e.source == "controller" and "commanding stopped" in e.text
+                                    for e in col.events("watchdog")), 2.0)
+        assert time.monotonic() - t_kill < 1.5
+        n_tel = len(col.got["telemetry"])
+        time.sleep(0.3)
+        assert len(col.got["telemetry"]) == n_tel  # no state, no telemetry: nothing stale invented
+    finally:
+        stop(plant, ctrl)
+        col.close()
+        hub.close()
+
+
+def test_bad_messages_are_counted_ignored_and_reported():
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("events", "truth", "command"))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
+    evil = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)))
+    try:
+        assert col.wait(lambda: len(col.got["command"]) > 200)
+        pub = evil.publisher("command")
+        assert pub.wait_matching(5.0)
+        for _ in range(50):
+            pub.put_bytes(b"\x00garbage\xff")
+        n_before = len(col.got["truth"])
+        assert col.wait(lambda: len(col.got["truth"]) > n_before + 500), "the plant stopped"
+        bad = [e for e in col.events("bad-message") if e.source == "plant"]
+        assert bad and "command" in bad[0].text
+    finally:
+        stop(plant, ctrl)
+        evil.close()
+        col.close()
+        hub.close()
+
+
+def test_ops_and_params_through_the_bus():
+    """E-stop latches (zero effort, plant safe), reset re-arms only on request, a parameter that
+    would put the current error outside its new envelope is refused with the reason."""
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("events", "command"))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
+    op = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)))
+    try:
+        assert col.wait(lambda: len(col.got["command"]) > 300)
+        ops = op.publisher("ops")
+        assert ops.wait_matching(5.0)
+        ops.put(Ops(robot="uvms", t_s=0.0, op="estop", by="test"))
+        assert col.wait(lambda: any(c.mode == "estop" for c in col.got["command"][-20:]), 3.0)
+        time.sleep(0.1)
+        with col.lock:
+            last = col.got["command"][-50:]
+        assert all(c.mode == "estop" and not c.armed and not any(c.tau) for c in last[-10:])
+        ops.put(Ops(robot="uvms", t_s=0.0, op="arm", by="test"))
+        assert col.wait(lambda: any("arm by test: refused" in e.text for e in col.events("audit")), 3.0)
+        # live params: a get, then a set that shrinks the position envelope below the current error
+        reply = op.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=5.0)
+        assert reply.accepted and reply.params["performance.force.M_lower"] == pytest.approx(4.0)
+        ops.put(Ops(robot="uvms", t_s=0.0, op="reset", by="test"))
+        ops.put(Ops(robot="uvms", t_s=0.0, op="arm", by="test"))
+        assert col.wait(lambda: any(c.mode == "tracking" for c in col.got["command"][-20:]), 5.0)
+        bad = op.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="set", by="test",
+                                               changes={"performance.position.M_upper": 1e-6,
+                                                        "performance.position.M_lower": 1e-6,
+                                                        "performance.position.rho_inf": 1e-7}),
+                       timeout_s=5.0)
+        assert not bad.accepted and any("envelope y" in r or "envelope z" in r for r in bad.reasons)
+        unknown = op.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="set", by="test",
+                                                   changes={"performance.force.rho_infinity": 0.5}),
+                           timeout_s=5.0)
+        assert not unknown.accepted and "unknown parameter" in unknown.reasons[0]
+        after = op.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=5.0)
+        assert after.params == reply.params  # refused changes changed nothing
+    finally:
+        stop(plant, ctrl)
+        op.close()
+        col.close()
+        hub.close()
+
+
+def test_uvms_up_starts_and_stops_cleanly_with_no_process_left():
+    proc = subprocess.Popen([str(UVMS), "up", "--scenario", "tank", "--duration", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if line.strip().startswith("t =") and "armed" in line:
+                break
+        assert any("armed" in ln for ln in lines), "".join(lines)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, err
+    assert "uvms up: stopped" in out
+    # nothing of the process group survives
+    time.sleep(0.5)
+    leftovers = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True)
+    assert leftovers.stdout.strip() == ""
