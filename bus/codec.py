@@ -89,6 +89,8 @@ def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -
         raise _explain(data, str(e)) from None
     except msgspec.DecodeError as e:
         raise BadMessage(f"not a bus message: {e}") from None
+    except Exception as e:  # e.g. UnicodeDecodeError of a corrupted string, RecursionError
+        raise BadMessage(f"not a bus message: {type(e).__name__}: {e}") from None
     if expected is not None and msg.__class__ is not expected:
         raise BadMessage(
             f"expected {_article(expected.__name__)} message, got {_article(type(msg).__name__)} message", "msg"
@@ -109,8 +111,8 @@ _AT = re.compile(r"^(?P<what>.*?)(?: - at (?P<key>`key` in )?`\$(?P<path>[^`]*)`
 _EXPECTED = re.compile(r"^Expected `(?P<exp>[^`]+)`(?:, got `(?P<got>[^`]+)`)?(?P<rest>.*)$", re.S)
 _LENGTH = re.compile(r"^Expected `array` of length (?P<n>\d+), got (?P<got>\d+)$")
 _BOUND = re.compile(r"^Expected `(?:float|int)` (?P<op>[<>]=?) (?P<bound>\S+)$")
-_MISSING = re.compile(r"^Object missing required field `(?P<f>[^`]+)`$")
-_UNKNOWN = re.compile(r"^Object contains unknown field `(?P<f>[^`]+)`$")
+_MISSING = re.compile(r"^Object missing required field `(?P<f>.*)`$", re.S)
+_UNKNOWN = re.compile(r"^Object contains unknown field `(?P<f>.*)`$", re.S)
 _INVALID = re.compile(r"^Invalid (?:enum )?value (?P<val>.+)$")
 _PATTERN = re.compile(r"^Expected `str` matching regex (?P<re>.+)$")
 _STEP = re.compile(r"\.([^.\[\]]+)|\[(\d+|\.\.\.)\]")
@@ -181,7 +183,7 @@ def _nonfinite(x: Any) -> str | None:
 def _explain(data: Any, text: str) -> BadMessage:
     try:
         raw = _RAW.decode(data)
-    except msgspec.DecodeError:  # pragma: no cover - a ValidationError implies it decodes
+    except Exception:  # corrupted strings decode lazily in the typed decoder, eagerly here
         raw = None
     # the version first: a newer message may also carry fields this version does not know
     if isinstance(raw, dict):
@@ -196,6 +198,10 @@ def _explain(data: Any, text: str) -> BadMessage:
     hits = _find(raw, path)
     field = hits[0][0] if len(hits) == 1 else path.lstrip(".")
 
+    if in_key and not field:  # a field name that is not a string
+        keys = [k for k in raw if not isinstance(k, str)] if isinstance(raw, dict) else []
+        return BadMessage(f"message: field names must be strings, got {keys[0]!r}" if keys else
+                          "message: field names must be strings")
     if in_key:  # a dict key failed its type or pattern
         bad = [k for k in (hits[0][1] if hits and isinstance(hits[0][1], dict) else {})
                if not isinstance(k, str) or not re.match(PARAM_KEY_PATTERN, k)]
@@ -208,7 +214,7 @@ def _explain(data: Any, text: str) -> BadMessage:
         return BadMessage(f"{f}: missing required field", f)
     if (mm := _UNKNOWN.match(what)):
         f = _join(field, mm.group("f"))
-        return BadMessage(f"{f}: unknown field", f)
+        return BadMessage(f"{f!r}: unknown field" if not f.isidentifier() and "." not in f else f"{f}: unknown field", f)
     if (mm := _LENGTH.match(what)):
         return BadMessage(f"{field}: expected {mm.group('n')} numbers, got {mm.group('got')}", field)
     if (mm := _BOUND.match(what)):

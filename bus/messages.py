@@ -348,6 +348,15 @@ class _Spec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tru
     """A reference specification (a scenario sub-table), not a message on its own."""
 
 
+class _PathSpec(_Spec, kw_only=True):
+    """A ``[reference.path]`` family; its ``type`` (the tag) reads like the scenario's key."""
+
+    @property
+    def type(self) -> str:
+        """The path family ("sine" | "line" | "waypoints"), as in the scenario file."""
+        return self.__struct_config__.tag  # type: ignore[return-value]
+
+
 class ForceReference(_Spec, kw_only=True):
     """``[reference.force]``: the desired normal force f_d(t), N."""
 
@@ -378,7 +387,7 @@ class ForceReference(_Spec, kw_only=True):
             )
 
 
-class SinePath(_Spec, tag="sine", tag_field="type", kw_only=True):
+class SinePath(_PathSpec, tag="sine", tag_field="type", kw_only=True):
     """``[reference.path]`` type "sine": y_d = a_y sin(w_y t), z_d = a_z sin(w_z t) (world axes, m)."""
 
     #: Amplitudes [a_y, a_z], m.
@@ -387,7 +396,7 @@ class SinePath(_Spec, tag="sine", tag_field="type", kw_only=True):
     frequency_radps: tuple[NonNegative, NonNegative] = (0.2, 0.1)
 
 
-class LinePath(_Spec, tag="line", tag_field="type", kw_only=True):
+class LinePath(_PathSpec, tag="line", tag_field="type", kw_only=True):
     """``[reference.path]`` type "line": p_d = start + (end - start)(1 - cos(2 pi t / period_s)) / 2."""
 
     #: Start (and return) point [y, z] on the panel, world axes, m.
@@ -402,7 +411,7 @@ class LinePath(_Spec, tag="line", tag_field="type", kw_only=True):
             raise ValueError(f"LinePath.period_s: must be > 0, got {self.period_s!r}")
 
 
-class WaypointsPath(_Spec, tag="waypoints", tag_field="type", kw_only=True):
+class WaypointsPath(_PathSpec, tag="waypoints", tag_field="type", kw_only=True):
     """``[reference.path]`` type "waypoints": minimum-jerk segments through the points, then hold."""
 
     #: At least 2 points [y, z] on the panel, world axes, m.

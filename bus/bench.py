@@ -1,0 +1,211 @@
+"""Bus round-trip benchmark: raw Zenoh against our BusNode + codec, two processes, one run.
+
+``bench_pingpong(n=5000) -> dict`` starts an echo process (``python -m uvms.bus.bench echo``) on a
+free loopback port and measures, interleaved in blocks so that both see the same machine state:
+
+(a) raw: ``put`` of a State-sized byte payload, the echo answers a Command-sized payload, the
+    pinger's subscriber wakes the waiting thread (both sides plain Zenoh, inline callbacks);
+(b) bus: ``BusPublisher.put(State)`` (encode), the echo's BusNode subscription decodes it,
+    builds and publishes the Command answering it (encode), the pinger's subscription decodes
+    it and checks ``state_seq``.
+
+Round trip = from before the put to the wake-up of the waiting thread. It reports p50/p99/mean
+in microseconds for both and their ratio (goal bus/raw <= 1.5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from .codec import encode
+from .messages import Command, State
+from .session import BusConfig, BusNode, free_port
+
+__all__ = ["bench_pingpong"]
+
+_RAW_PING = "uvms/@v1/{robot}/bench/raw/ping"
+_RAW_PONG = "uvms/@v1/{robot}/bench/raw/pong"
+_ROBOT = "bench"
+
+
+def _state(seq: int) -> State:
+    return State(robot=_ROBOT, t_s=seq * 1e-3, seq=seq, step=seq, p_world_vehicle_m=(0.1, -0.2, 1.5),
+                 q_world_vehicle=(1.0, 0.0, 0.0, 0.0), nu_body=(0.01, 0.0, -0.02, 0.0, 0.001, 0.0),
+                 q_joints_rad=(0.0, 0.5, -0.5, 0.0), qd_joints_radps=(0.0, 0.01, -0.01, 0.0), f_meas_N=3.97)
+
+
+def _command(state: State) -> Command:
+    return Command(robot=_ROBOT, t_s=state.t_s, seq=state.seq, tau=(1.0, -2.0, 0.5, 0.0, 0.1, -0.1, 0.2, 0.3, -0.4, 0.0),
+                   state_seq=state.seq, step=state.step, mode="tracking", armed=True)
+
+
+def _zenoh_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("eclipse-zenoh")
+    except Exception:  # pragma: no cover
+        return "?"
+
+
+def _stats(samples_s: list[float]) -> dict[str, float]:
+    xs = sorted(samples_s)
+    n = len(xs)
+    return {
+        "p50_us": round(xs[n // 2] * 1e6, 1),
+        "p99_us": round(xs[min(n - 1, int(0.99 * n))] * 1e6, 1),
+        "mean_us": round(statistics.fmean(xs) * 1e6, 1),
+        "max_us": round(xs[-1] * 1e6, 1),
+        "n": n,
+    }
+
+
+def _echo(port: int) -> int:
+    """The echo side (a separate process): raw and bus echoes on the same session."""
+    cfg = BusConfig.local(port, robot=_ROBOT)
+    with BusNode(cfg) as node:
+        s = node.session
+        pong_bytes = encode(_command(_state(0)))
+        raw_pub = s.declare_publisher(_RAW_PONG.format(robot=_ROBOT), congestion_control=zenoh.CongestionControl.BLOCK,
+                                      priority=zenoh.Priority.REAL_TIME)
+        node._track(raw_pub)
+        node._track(s.declare_subscriber(_RAW_PING.format(robot=_ROBOT),
+                                         zenoh.handlers.Callback(lambda smp: raw_pub.put(pong_bytes), indirect=False)))
+        cmd = node.publisher("command")
+        node.subscribe("state", lambda st: cmd.put(_command(st)))
+        print("ready", flush=True)
+        try:
+            sys.stdin.read()  # until the pinger closes our stdin
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeout_s: float = 2.0) -> dict[str, Any]:
+    """Round-trip latency of raw Zenoh and of BusNode + codec between two processes (see the
+    module docstring). Returns a JSON-able dict: ``raw`` and ``bus`` stats, ``ratio_p50``,
+    ``ratio_p99`` (bus / raw), payload sizes and the environment."""
+    port = free_port()
+    cfg = BusConfig.local(port, robot=_ROBOT)
+    node = BusNode(cfg)  # we hold the rendezvous; the echo connects to us
+    proc = subprocess.Popen([sys.executable, "-m", "uvms.bus.bench", "echo", "--port", str(port)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        line = proc.stdout.readline() if proc.stdout else ""
+        if line.strip() != "ready":
+            raise RuntimeError(f"bench echo process did not start (got {line!r})")
+        s = node.session
+        ev = threading.Event()
+        ping_bytes = encode(_state(0))
+        raw_pub = node._track(s.declare_publisher(_RAW_PING.format(robot=_ROBOT),
+                                                  congestion_control=zenoh.CongestionControl.BLOCK,
+                                                  priority=zenoh.Priority.REAL_TIME))
+        node._track(s.declare_subscriber(_RAW_PONG.format(robot=_ROBOT),
+                                         zenoh.handlers.Callback(lambda smp: ev.set(), indirect=False)))
+        expect = [-1]
+        answered = [0]
+
+        def on_command(cmd: Command) -> None:
+            if cmd.state_seq == expect[0]:
+                answered[0] += 1
+                ev.set()
+
+        node.subscribe("command", on_command)
+        state_pub = node.publisher("state")
+        for pub in (raw_pub, state_pub._pub):
+            deadline = time.monotonic() + 10.0
+            while not pub.matching_status.matching:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("bench echo not matched within 10 s")
+                time.sleep(0.001)
+
+        def raw_rt() -> float:
+            ev.clear()
+            t = time.perf_counter()
+            raw_pub.put(ping_bytes)
+            if not ev.wait(timeout_s):
+                raise TimeoutError("raw ping lost")
+            return time.perf_counter() - t
+
+        seq = [0]
+
+        def bus_rt() -> float:
+            ev.clear()
+            k = seq[0]
+            seq[0] = k + 1
+            expect[0] = k
+            t = time.perf_counter()
+            state_pub.put(_state(k))  # building the message is part of the bus path
+            if not ev.wait(timeout_s):
+                raise TimeoutError("bus ping lost")
+            return time.perf_counter() - t
+
+        for _ in range(warmup):
+            raw_rt()
+            bus_rt()
+        raw: list[float] = []
+        bus: list[float] = []
+        done = 0
+        while done < n:
+            k = min(block, n - done)
+            raw.extend(raw_rt() for _ in range(k))
+            bus.extend(bus_rt() for _ in range(k))
+            done += k
+        r, b = _stats(raw), _stats(bus)
+        return {
+            "n": n,
+            "raw": r,
+            "bus": b,
+            "ratio_p50": round(b["p50_us"] / r["p50_us"], 3),
+            "ratio_p99": round(b["p99_us"] / r["p99_us"], 3),
+            "goal_ratio": 1.5,
+            "bus_answered": answered[0],
+            "payload_bytes": {"state": len(ping_bytes), "command": len(encode(_command(_state(0))))},
+            "transport": "tcp loopback, peer mode, 2 processes, inline callbacks, BLOCK/REAL_TIME",
+            "zenoh": _zenoh_version(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+        }
+    finally:
+        try:
+            if proc.stdin:
+                proc.stdin.close()
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        finally:
+            if proc.stdout:
+                proc.stdout.close()
+            node.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m uvms.bus.bench")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    e = sub.add_parser("echo", help="the echo side (started by bench_pingpong)")
+    e.add_argument("--port", type=int, required=True)
+    p = sub.add_parser("pingpong", help="run bench_pingpong and print JSON")
+    p.add_argument("--n", type=int, default=5000)
+    args = ap.parse_args(argv)
+    if args.cmd == "echo":
+        return _echo(args.port)
+    import json
+
+    print(json.dumps(bench_pingpong(args.n), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
