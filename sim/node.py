@@ -51,6 +51,7 @@ class PlantNodeStats:
     lockstep_timeouts: int = 0
     deadline_misses: int = 0
     late_s: list = field(default_factory=list)
+    rtt_s: list = field(default_factory=list)  #: State published -> its Command in hand (lockstep)
     events: list = field(default_factory=list)
 
 
@@ -205,8 +206,11 @@ class PlantNode:
             true = true_signals(s.model, st)
             meas, sst = measure(true, s.sensor_kind, s.noise, s.loadcells, sst, self.period,
                                 self.rng)
+            t_pub = time.perf_counter()
             self._publish(k, st, meas, true)
             tau = self._command_for(k, st)
+            if self.lockstep:
+                self.stats.rtt_s.append(time.perf_counter() - t_pub)
             if k == 0:
                 wall_next = time.monotonic()  # the clock starts with the first answered sample
             if k == n_samples - 1:

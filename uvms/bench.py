@@ -168,3 +168,64 @@ def bench_controller(scenario, steps: int = 10000) -> dict:
         "numba": numba.__version__,
         "python": platform.python_version(),
     }
+
+
+def bench_bus(scenario, lockstep_steps: int = 5000, realtime_s: float = 60.0) -> dict:
+    """The bus figures of the issue, in one run on this machine:
+
+    - ``pingpong``: raw Zenoh vs our BusNode + codec round trip, and their ratio (bus.bench);
+    - ``lockstep``: closed-loop round trip through the bus (plant here, controller in its own
+      process): State published -> its Command in hand, p50/p99;
+    - ``realtime``: deadline misses of the 1 kHz plant loop over ``realtime_s`` with the
+      controller in its own process (a miss: a sample that overran its period).
+    """
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from uvms.bus.bench import bench_pingpong
+    from uvms.bus.session import BusConfig, free_port
+    from uvms.nodes import plant_node
+    from uvms.scenario import with_overrides
+
+    result = {"bench": "bus", "scenario": scenario.name}
+    result["pingpong"] = bench_pingpong(5000)
+    exe = Path(sys.executable).with_name("uvms")
+
+    def closed(lockstep: bool, seconds: float) -> dict:
+        s = with_overrides(scenario, {"duration_s": seconds})
+        port = free_port()
+        bus = BusConfig.local(port)
+        node = plant_node(s, bus, lockstep=lockstep)
+        ctrl = subprocess.Popen([str(exe), "controller", "--scenario", scenario.name, "--arm",
+                                 "--duration", repr(seconds), "--connect", f"tcp/127.0.0.1:{port}",
+                                 "--listen", "tcp/127.0.0.1:0"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            node.wait_for_controller(20.0)
+            n = int(round(seconds / s.timing.control_period_s)) + 1
+            t0 = time.perf_counter()
+            node.run(n)
+            wall = time.perf_counter() - t0
+        finally:
+            ctrl.terminate()
+            ctrl.wait(timeout=10)
+            node.close()
+        st = node.stats
+        out = {"samples": st.steps, "wall_s": round(wall, 3), "safe_samples": st.safe_steps}
+        if lockstep:
+            out["round_trip"] = _percentiles_us(st.rtt_s[1:])  # the first includes the warm-up
+            out["real_time_factor"] = round(seconds / wall, 2)
+        else:
+            out["deadline_misses"] = st.deadline_misses
+            out["miss_fraction"] = round(st.deadline_misses / max(1, st.steps), 6)
+            out["stale_commands"] = st.stale_commands
+            if st.late_s:
+                out["worst_late_ms"] = round(1e3 * max(st.late_s), 3)
+        return out
+
+    period = scenario.timing.control_period_s
+    result["lockstep"] = closed(True, lockstep_steps * period)
+    result["realtime"] = closed(False, realtime_s)
+    result["goals"] = {"lockstep_p99_us": 1000, "bus_over_raw": 1.5, "miss_fraction": 0.001}
+    return result

@@ -138,6 +138,15 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_bench_bus(args: argparse.Namespace) -> int:
+    s = _load(args.scenario)
+    fn = _bench_function("bench_bus")
+    if fn is None:
+        return EXIT_FAILED
+    _print_json(fn(s, realtime_s=args.realtime_seconds))
+    return EXIT_OK
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -169,6 +178,11 @@ def _add_bench(sub: Any) -> None:
     a.add_argument("--scenario", default="paper-sim", metavar="FILE|NAME", help="default: paper-sim")
     a.add_argument("--steps", type=_positive_int, default=10000, metavar="N", help="control steps (default 10000)")
     a.set_defaults(handler=_cmd_bench_controller)
+    a = kinds.add_parser("bus", help="bus round trips (raw Zenoh vs ours), lockstep loop, real-time deadline misses (JSON)")
+    a.add_argument("--scenario", default="paper-sim", metavar="FILE|NAME", help="default: paper-sim")
+    a.add_argument("--realtime-seconds", type=_positive_float, default=60.0, metavar="S",
+                   help="length of the real-time run (default 60)")
+    a.set_defaults(handler=_cmd_bench_bus)
 
 
 # --------------------------------------------------------------------------------------------
