@@ -70,18 +70,18 @@ def _stats(samples_s: list[float]) -> dict[str, float]:
     }
 
 
-def _echo(port: int) -> int:
+def _echo(port: int, express: bool = False) -> int:
     """The echo side (a separate process): raw and bus echoes on the same session."""
     cfg = BusConfig.local(port, robot=_ROBOT)
     with BusNode(cfg) as node:
         s = node.session
         pong_bytes = encode(_command(_state(0)))
         raw_pub = s.declare_publisher(_RAW_PONG.format(robot=_ROBOT), congestion_control=zenoh.CongestionControl.BLOCK,
-                                      priority=zenoh.Priority.REAL_TIME)
+                                      priority=zenoh.Priority.REAL_TIME, express=express)
         node._track(raw_pub)
         node._track(s.declare_subscriber(_RAW_PING.format(robot=_ROBOT),
                                          zenoh.handlers.Callback(lambda smp: raw_pub.put(pong_bytes), indirect=False)))
-        cmd = node.publisher("command")
+        cmd = node.publisher("command", express=express)
         node.subscribe("state", lambda st: cmd.put(_command(st)))
         print("ready", flush=True)
         try:
@@ -91,14 +91,17 @@ def _echo(port: int) -> int:
     return 0
 
 
-def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeout_s: float = 2.0) -> dict[str, Any]:
+def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeout_s: float = 2.0,
+                   express: bool = False) -> dict[str, Any]:
     """Round-trip latency of raw Zenoh and of BusNode + codec between two processes (see the
     module docstring). Returns a JSON-able dict: ``raw`` and ``bus`` stats, ``ratio_p50``,
-    ``ratio_p99`` (bus / raw), payload sizes and the environment."""
+    ``ratio_p99`` (bus / raw), payload sizes and the environment. ``express``: both paths
+    publish without batching (as the plant and controller nodes do for state and command)."""
     port = free_port()
     cfg = BusConfig.local(port, robot=_ROBOT)
     node = BusNode(cfg)  # we hold the rendezvous; the echo connects to us
-    proc = subprocess.Popen([sys.executable, "-m", "uvms.bus.bench", "echo", "--port", str(port)],
+    proc = subprocess.Popen([sys.executable, "-m", "uvms.bus.bench", "echo", "--port", str(port)]
+                            + (["--express"] if express else []),
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
@@ -110,7 +113,7 @@ def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeou
         ping_bytes = encode(_state(0))
         raw_pub = node._track(s.declare_publisher(_RAW_PING.format(robot=_ROBOT),
                                                   congestion_control=zenoh.CongestionControl.BLOCK,
-                                                  priority=zenoh.Priority.REAL_TIME))
+                                                  priority=zenoh.Priority.REAL_TIME, express=express))
         node._track(s.declare_subscriber(_RAW_PONG.format(robot=_ROBOT),
                                          zenoh.handlers.Callback(lambda smp: ev.set(), indirect=False)))
         expect = [-1]
@@ -122,7 +125,7 @@ def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeou
                 ev.set()
 
         node.subscribe("command", on_command)
-        state_pub = node.publisher("state")
+        state_pub = node.publisher("state", express=express)
         for pub in (raw_pub, state_pub._pub):
             deadline = time.monotonic() + 10.0
             while not pub.matching_status.matching:
@@ -172,7 +175,8 @@ def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeou
             "goal_ratio": 1.5,
             "bus_answered": answered[0],
             "payload_bytes": {"state": len(ping_bytes), "command": len(encode(_command(_state(0))))},
-            "transport": "tcp loopback, peer mode, 2 processes, inline callbacks, BLOCK/REAL_TIME",
+            "transport": "tcp loopback, peer mode, 2 processes, inline callbacks, BLOCK/REAL_TIME"
+                         + (", express" if express else ""),
             "zenoh": _zenoh_version(),
             "python": platform.python_version(),
             "cpus": os.cpu_count(),
@@ -196,14 +200,16 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("echo", help="the echo side (started by bench_pingpong)")
     e.add_argument("--port", type=int, required=True)
+    e.add_argument("--express", action="store_true")
     p = sub.add_parser("pingpong", help="run bench_pingpong and print JSON")
     p.add_argument("--n", type=int, default=5000)
+    p.add_argument("--express", action="store_true")
     args = ap.parse_args(argv)
     if args.cmd == "echo":
-        return _echo(args.port)
+        return _echo(args.port, args.express)
     import json
 
-    print(json.dumps(bench_pingpong(args.n), indent=2))
+    print(json.dumps(bench_pingpong(args.n, express=args.express), indent=2))
     return 0
 
 

@@ -217,7 +217,7 @@ def validate_truth(m: Truth) -> None:
 # the messages
 
 
-class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag_field="msg"):
+class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag_field="msg", gc=False):
     """Common header of every bus message."""
 
     #: Protocol version; always 1. A receiver rejects any other value.
@@ -344,7 +344,7 @@ class Truth(_Message, tag="truth", kw_only=True):
 # --- references: the specifications of the scenario's [reference.*] sections --------------------
 
 
-class _Spec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class _Spec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, gc=False):
     """A reference specification (a scenario sub-table), not a message on its own."""
 
 

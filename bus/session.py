@@ -46,7 +46,6 @@ import zenoh
 from .codec import BadMessage, decode, encode
 from .keys import (
     REPLY_TYPES,
-    ROLES,
     TOPIC_TYPES,
     BadKey,
     alive_key,
@@ -728,5 +727,3 @@ def _reply_err(query: zenoh.Query, text: str) -> None:
         log.debug("could not send an error reply", exc_info=True)
 
 
-# roles are re-exported for callers that build role lists
-ROLES = ROLES

@@ -136,6 +136,17 @@ def test_rendezvous_endpoints(port):
             open_session(BusConfig.local(port, shared_listen=False))
 
 
+def test_vehicle_shape_all_interfaces(port):
+    """docs/bus.md multi-host shape 1: every vehicle process listens on all interfaces; the
+    first holds the port, the next falls back to an ephemeral port on all interfaces."""
+    cfg = BusConfig(listen=(f"tcp/0.0.0.0:{port}",), connect=(f"tcp/127.0.0.1:{port}",))
+    with BusNode(cfg) as first, BusNode(cfg) as second:
+        assert (first.listen_endpoints, first.connect_endpoints) == ((f"tcp/0.0.0.0:{port}",), ())
+        assert second.listen_endpoints == ("tcp/0.0.0.0:0",)
+        assert second.connect_endpoints == (f"tcp/127.0.0.1:{port}",)
+        assert second.wait_for_peers(1) and second.peers() == [first.zid()]
+
+
 def test_open_session_is_a_context_manager(port):
     with open_session(BusConfig.local(port)) as s:
         assert not s.is_closed()
@@ -557,3 +568,9 @@ def test_tls_and_user_password_config_files(tmp_path):
         wrong = BusConfig(listen=(), config_file=topside("wrong"))
         with BusNode(wrong) as node:
             assert not node.wait_for_peers(1, 1.5), "a wrong password was let in"
+        anonymous = d / "anonymous.json5"
+        anonymous.write_text(topside("s3cret").read_text().replace(
+            f'auth: {{ usrpwd: {{ user: "topside", password: "s3cret", dictionary_file: "{d}/users.txt" }} }},', ""))
+        assert "usrpwd" not in anonymous.read_text()
+        with BusNode(BusConfig(listen=(), config_file=anonymous)) as node:
+            assert not node.wait_for_peers(1, 1.5), "a peer without credentials was let in"
