@@ -526,12 +526,16 @@ class ControllerConfig(_Section):
     """"auto" (the mode's own gain design) or a table { k = [6 numbers > 0], k_zeta = number > 0
     or [n numbers > 0] }. Default "auto"."""
 
-    force_filter_hz: Positive = 20.0  # type: ignore[valid-type]
-    """Cut-off of the low-pass filter on the measured force before it enters the law, Hz; > 0.
-    Default 20."""
+    force_filter_hz: Positive = 3.0  # type: ignore[valid-type]
+    """Steady cut-off of the low-pass filter on the measured force before it enters the law, Hz;
+    > 0 (hardened mode; the paper mode has no filters). While the force envelope is wide the
+    hardened law widens it as (rho_f / rho_f,min)^2 (docs/method.md). Default 3: the paper's 5 %
+    noise at 4 N filtered to 5 standard deviations inside table 4's 0.103 N upper margin."""
 
-    velocity_filter_hz: Positive = 30.0  # type: ignore[valid-type]
-    """Cut-off of the low-pass filter on the measured velocities, Hz; > 0. Default 30."""
+    velocity_filter_hz: Positive = 200.0  # type: ignore[valid-type]
+    """Cut-off of the low-pass filter on the measured velocities, Hz; > 0 (hardened mode). Default
+    200: the level-II loop is a proportional-integral velocity loop, so lag on zeta costs it
+    directly, while 5 % multiplicative noise is small at contact-task speeds."""
 
     stiffness_bound_Npm: Union[Literal["auto"], Positive] = "auto"  # type: ignore[valid-type]
     """An upper bound of the panel's stiffness df/dchi over the force range, N/m, used by the gain

@@ -49,6 +49,7 @@ __all__ = [
     "default_inertia_lower",
     "arm_inertia_lower",
     "default_load_bound",
+    "default_velocity_floor",
     "default_actuator_lag",
     "design_gains",
     "filtered_noise_std",
@@ -154,6 +155,21 @@ def default_actuator_lag(preset: str = "paper-auv") -> np.ndarray:
     return np.concatenate([np.full(nv, 0.05), np.zeros(4)])
 
 
+def default_velocity_floor(preset: str = "paper-auv") -> np.ndarray:
+    """Floors of the "auto" steady velocity envelopes per controlled DoF (m/s, rad/s): 0.05 m/s on
+    the vehicle's translations, 0.1 rad/s on its rotations, 0.3 rad/s on the joints. Level II is
+    internal (the paper's guarantees are stated on level I): a generous envelope costs no gain under
+    the constant-pole schedule, and it must not break before the first level's barrier has acted."""
+    if preset == "paper-auv":
+        dofs = (0, 1, 2, 3, 4, 5)
+    elif preset == "tank":
+        dofs = (0, 1, 2, 5)
+    else:
+        raise ValueError(f"unknown robot preset {preset!r}")
+    veh = np.array([0.05] * 3 + [0.1] * 3)
+    return np.concatenate([veh[list(dofs)], np.full(4, 0.3)])
+
+
 def default_load_bound(preset: str = "paper-auv", f_max_N: float = 5.0, contact_feedforward: bool = True) -> np.ndarray:
     """Bounds of the steady loads per controlled DoF (N, N m) for rho_zeta_inf = "auto".
 
@@ -228,6 +244,7 @@ def design_gains(
     noise_sigmas: float = 4.0,
     task_shares: np.ndarray | None = None,
     integral_ratio: float = 0.0,
+    rho_zeta_floor: Sequence[float] | None = None,
 ) -> GainDesign:
     """Sampled-data gains of both levels (module docstring).
 
@@ -245,6 +262,9 @@ def design_gains(
         K_I = integral_ratio lambda2 g (0: no integral action). 0.2 keeps the PI zero a factor 5
         below the designed pole, so even with the true inertia 2.5 times the lower bound (the
         vehicle's sway and heave with their added mass) it stays below the true pole.
+    rho_zeta_floor : (n,) lower bounds of the "auto" rho_zeta_inf (m/s, rad/s): level II is internal,
+        so its envelopes may be generous; with the constant-pole schedule a wider envelope costs no
+        gain, and it leaves room for the first level's barrier to act (``default_velocity_floor``).
     """
     Ml, Mu, ri = (np.asarray(v, dtype=float).reshape(6) for v in (M_lower, M_upper, rho_inf))
     m = np.asarray(inertia_lower, dtype=float)
@@ -261,6 +281,8 @@ def design_gains(
         if zeta_r_noise_std is not None:
             # zeta_r carries the pose noise times the first-level gain: keep it well inside
             rz = np.maximum(rz, noise_sigmas * np.asarray(zeta_r_noise_std, dtype=float).reshape(m.shape))
+        if rho_zeta_floor is not None:
+            rz = np.maximum(rz, np.asarray(rho_zeta_floor, dtype=float).reshape(m.shape))
     else:
         rz = np.broadcast_to(np.asarray(rho_zeta_inf, dtype=float), m.shape).copy()
     K_zeta = g * rz**2 / 4.0
@@ -569,8 +591,10 @@ def ppc_params_from_settings(
     c_design: float = 0.25,
     c_zeta_design: float = 0.5,
     integral_ratio: float = 0.2,
+    vehicle_compensation: float = 1.0,
     posture_gain: float = 0.5,
     force_filter_schedule: float = 2.0,
+    rho_zeta_floor: Sequence[float] | None = None,
     kin: ArmKinematics | None = None,
     vehicle_dofs: tuple[int, ...] | None = None,
     **overrides,
@@ -587,7 +611,8 @@ def ppc_params_from_settings(
     hardened: gains "auto" from ``design_gains`` (returned too), rho_zeta "auto" likewise; the
     filters and the breach action from [controller]. tau_max: (n,) from the composition root.
     On top of the law (docs/method.md, section 4): level-II integral action (``integral_ratio``,
-    0 = off), the null-space posture task (``posture_gain`` 1/s, back to the posture at init, the
+    0 = off), the arm's compensation of the vehicle's measured velocity error
+    (``vehicle_compensation``, 0 = off), the null-space posture task (``posture_gain`` 1/s, back to the posture at init, the
     vehicle taking over; it replaces the joint-limit and levelling tasks), the envelope-scheduled
     force filter (``force_filter_schedule``, 0 = a fixed cut-off) and the force-rate feed-forward
     through the stiffness bound. ``q_nominal_rad`` (None: ``DESIGN_POSTURE_RAD``) is the posture the
@@ -632,7 +657,8 @@ def ppc_params_from_settings(
         shares = task_shares(kin, q_nom, vehicle_dofs, overrides.get("pinv_weights"))
         common = dict(inertia_lower=m, load_bound=lb, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
                       pose_filter_hz=pose_filter_hz, actuator_lag_s=lag, task_shares=shares,
-                      c=c_design, c_zeta=c_zeta_design, integral_ratio=integral_ratio)
+                      c=c_design, c_zeta=c_zeta_design, integral_ratio=integral_ratio,
+                      rho_zeta_floor=default_velocity_floor(settings.robot) if rho_zeta_floor is None else rho_zeta_floor)
         design = design_gains(Ml, Mu, ri, dt, stiffness_bound_Npm, rho_zeta_inf=rz_given, **common)
         if rz_given is None and pose_noise:
             sig = zeta_r_noise_std(kin, q_nom, design.lambda1_per_s, vehicle_dofs=vehicle_dofs,
@@ -658,7 +684,8 @@ def ppc_params_from_settings(
               pose_filter_hz=pose_filter_hz if mode == "hardened" else 0.0,
               breach_action=c.breach_action, force_min_N=perf.force_min_N)
     if mode == "hardened":
-        kw.update(integral_gain=K_I, posture_gain=float(posture_gain),
+        kw.update(integral_gain=K_I, vehicle_compensation=float(vehicle_compensation),
+                  posture_gain=float(posture_gain),
                   joint_limit_gain=0.0 if posture_gain > 0 else 0.2, level_gain=0.0 if posture_gain > 0 else None,
                   force_filter_schedule=float(force_filter_schedule), force_base_lag_s=design.force_base_lag_s,
                   force_rate_feedforward_mpN=1.0 / float(stiffness_bound_Npm))

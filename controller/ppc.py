@@ -106,8 +106,8 @@ _ACTIONS = {"hold": 0, "retract": 1, "disarm": 2}
 # packed scalar parameters
 (_SC_CORRECTED, _SC_FF, _SC_AF, _SC_AV, _SC_KJL, _SC_KLEV, _SC_FMIN, _SC_VRET, _SC_FRAC, _SC_ACTION,
  _SC_FTOL, _SC_CPOLE, _SC_CFF, _SC_CPOLEZ, _SC_AP, _SC_KPOST, _SC_FSCHED, _SC_FCINF, _SC_FCMAX, _SC_FBLAG,
- _SC_DT, _SC_KFFF) = range(22)
-_N_SC = 22
+ _SC_DT, _SC_KFFF, _SC_VCOMP) = range(23)
+_N_SC = 23
 # packed per-DoF parameters (columns of dv)
 _DV_RINF, _DV_DECAY, _DV_K, _DV_WINV, _DV_TMAX, _DV_GSAFE, _DV_KI, _DV_ILIM, _DV_WINV2 = range(9)
 _N_DV = 9
@@ -206,6 +206,38 @@ def _weighted_least_norm(J, winv, xdot, zeta0):
             s += J[i, k] * y[i]
         z[k] += winv[k] * s
     return z, True
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _solve_spd(A, b):
+    """x = A^{-1} b for a symmetric positive definite A by Cholesky; ok = False if it is not."""
+    m = A.shape[0]
+    C = np.zeros((m, m))
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= C[j, k] * C[j, k]
+        if not (s > 1e-14 * (1.0 + abs(A[j, j]))):
+            return np.zeros(m), False
+        C[j, j] = np.sqrt(s)
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= C[i, k] * C[j, k]
+            C[i, j] = t / C[j, j]
+    y = np.empty(m)
+    for i in range(m):
+        s = b[i]
+        for k in range(i):
+            s -= C[i, k] * y[k]
+        y[i] = s / C[i, i]
+    x = np.empty(m)
+    for i in range(m - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, m):
+            s -= C[k, i] * x[k]
+        x[i] = s / C[i, i]
+    return x, True
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -486,6 +518,30 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
             tracking = False
             for i in range(n):
                 zr[i] = 0.0
+        elif sc[_SC_VCOMP] > 0.0 and nv > 0:
+            # vehicle-motion compensation (hardened option): the arm also cancels the tool motion the
+            # vehicle's *measured* velocity error causes, J_a d = -J_v (zeta_v - zeta_r,v), in the
+            # least-squares sense with row weights ch[:, 8] (the force row first); kinematics only
+            rv = np.zeros(6)
+            for i in range(6):
+                for k in range(nv):
+                    rv[i] += J[i, k] * (zf[k] - zr[k])
+            A = np.zeros((nj, nj))
+            b = np.zeros(nj)
+            for a_ in range(nj):
+                for c_ in range(nj):
+                    acc = 0.0
+                    for i in range(6):
+                        acc += J[i, nv + a_] * ch[i, 6] * J[i, nv + c_]
+                    A[a_, c_] = acc
+                A[a_, a_] += 1e-9
+                for i in range(6):
+                    b[a_] -= J[i, nv + a_] * ch[i, 6] * rv[i]
+            dq, okc = _solve_spd(A, b)
+            if okc:
+                g_c = sc[_SC_VCOMP]
+                for j in range(nj):
+                    zr[nv + j] += g_c * dq[j]
     # --- 6. level II: eqs. (19)-(25) (evaluated for telemetry in every mode)
     ez = np.empty(n)
     rz = np.empty(n)
@@ -680,6 +736,11 @@ class PPCParams:
         estimate d_hat -= T k_I e_zeta added to eq. (24)'s effort (0 = off, the default; the design
         assistant sets it in hardened mode). integral_limit : (n,) |d_hat| bound, N or N m; None =
         0.5 tau_max.
+    vehicle_compensation : in [0, 1]; the arm's reference also cancels (this fraction of) the tool
+        motion caused by the vehicle's measured velocity error e_v = zeta_v - zeta_r,v: zeta_r,arm
+        += d with J_arm d = -J_veh e_v solved in the least-squares sense with row weights
+        ``compensation_row_weights`` (6,) (default the force row 100, position 1, orientation 0.1:
+        rad/s weighed like m/s at a 0.3 m lever). 0 = off, the default; hardened design: 1.
     posture_gain : 1/s, the null-space posture task zeta_0 = -k (q - q_nom) on the joints, through
         its own projector I - J#_W2 J (0 = off, the default). posture_target : (n_j,) rad, q_nom;
         None = the posture at ``ppc_init``. posture_weights : (n,) W2; None = ``default_posture_weights``
@@ -729,6 +790,8 @@ class PPCParams:
     safe_effort_fraction: float = 0.5
     integral_gain: np.ndarray = 0.0
     integral_limit: np.ndarray | None = None
+    vehicle_compensation: float = 0.0
+    compensation_row_weights: np.ndarray = (100.0, 1.0, 1.0, 0.1, 0.1, 0.1)
     posture_gain: float = 0.0
     posture_target: np.ndarray | None = None
     posture_weights: np.ndarray | None = None
@@ -770,6 +833,11 @@ class PPCParams:
             st("safe_gain", _vec(2.0 * self.K_zeta / self.rho_zeta_inf**2, n, "safe_gain"))
         else:
             st("safe_gain", _vec(self.safe_gain, n, "safe_gain"))
+        st("compensation_row_weights", _vec(self.compensation_row_weights, 6, "compensation_row_weights"))
+        v = float(self.vehicle_compensation)
+        if not (0.0 <= v <= 1.0):
+            raise ValueError(f"PPCParams.vehicle_compensation: must be in [0, 1], got {v}")
+        st("vehicle_compensation", v)
         st("integral_gain", _vec(self.integral_gain, n, "integral_gain", positive=False))
         if np.any(self.integral_gain < 0):
             raise ValueError("PPCParams.integral_gain: must be >= 0")
@@ -831,8 +899,10 @@ class PPCParams:
         sc[_SC_FBLAG] = self.force_base_lag_s
         sc[_SC_DT] = self.dt_s
         sc[_SC_KFFF] = self.force_rate_feedforward_mpN
+        sc[_SC_VCOMP] = self.vehicle_compensation
         rho_min = self.rho_inf / np.maximum(self.M_lower, self.M_upper)
-        ch = np.ascontiguousarray(np.stack([self.M_lower, self.M_upper, self.rho_inf, self.decay, self.k, rho_min], axis=1))
+        ch = np.ascontiguousarray(np.stack([self.M_lower, self.M_upper, self.rho_inf, self.decay, self.k, rho_min,
+                                            self.compensation_row_weights], axis=1))
         dv = np.empty((n, _N_DV))
         dv[:, _DV_RINF] = self.rho_zeta_inf
         dv[:, _DV_DECAY] = self.decay_zeta
