@@ -1,8 +1,11 @@
 """Baselines on the same inputs as the PPC law, for comparison runs.
 
 Both produce a task-space reference velocity xdot_r, resolve it with the same weighted
-pseudo-inverse and null-space task as the hardened PPC (eq. 18), and close a *linear* velocity loop
-tau = g (zeta_r - zeta) (+ the same contact feed-forward J^T [f n_s; 0]) clamped to +-tau_max:
+pseudo-inverse and null-space tasks as the hardened PPC (eq. 18: joint limits and levelling, and the
+posture task through its own projector), add the same compensation of the vehicle's measured velocity
+error on the arm, and close a *linear* PI velocity loop tau = g (zeta_r - zeta) + d_hat (the same
+integral load estimate, d_hat -= T k_I e_zeta, and the same contact feed-forward J^T [f n_s; 0])
+clamped to +-tau_max: the inner loop is the hardened PPC's, only the outer law differs:
 
 * ``pi`` (parallel force/position): normal row xdot_r,x = -(kp_f e_f + ki_f int e_f) (anti-windup:
   the integral is clamped so that its part stays below ``i_max_mps``), tangential rows
@@ -41,6 +44,7 @@ from .ppc import (
     _rot_filter,
     _weighted_least_norm,
     default_pinv_weights,
+    default_posture_weights,
     input_field_names,
 )
 from .references import Reference
@@ -73,6 +77,8 @@ class BaselineParams:
     g : (n,) N/(m/s), N m/(rad/s), the velocity loop's gain.
     M_lower, M_upper, rho_inf, decay : (6,) the monitored envelopes (eq. 11-12).
     pinv_weights, joint_limit_gain, level_gain, filters, contact_feedforward : as PPCParams.
+    integral_gain, integral_limit, posture_gain, posture_weights, vehicle_compensation,
+    compensation_row_weights : as PPCParams (the hardened inner loop; zero/None = off).
     """
 
     kind: Kind
@@ -98,6 +104,12 @@ class BaselineParams:
     velocity_filter_hz: float = 200.0
     pose_filter_hz: float = 20.0
     contact_feedforward: bool = True
+    integral_gain: np.ndarray = 0.0
+    integral_limit: np.ndarray | None = None
+    posture_gain: float = 0.0
+    posture_weights: np.ndarray | None = None
+    vehicle_compensation: float = 0.0
+    compensation_row_weights: np.ndarray = (100.0, 1.0, 1.0, 0.1, 0.1, 0.1)
     _a: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -107,10 +119,16 @@ class BaselineParams:
         vd = tuple(int(i) for i in self.vehicle_dofs)
         st("vehicle_dofs", vd)
         n = len(vd) + self.kin.n_joints
-        for name in ("kp", "m_d", "d_d", "k_d", "M_lower", "M_upper", "rho_inf", "decay"):
+        for name in ("kp", "m_d", "d_d", "k_d", "M_lower", "M_upper", "rho_inf", "decay", "compensation_row_weights"):
             st(name, _v(getattr(self, name), 6, name))
-        for name in ("tau_max", "g"):
+        for name in ("tau_max", "g", "integral_gain"):
             st(name, _v(getattr(self, name), n, name))
+        st("integral_limit", _v(0.5 * self.tau_max if self.integral_limit is None else self.integral_limit, n,
+                                "integral_limit"))
+        st("posture_weights", _v(default_posture_weights(self.kin, vd) if self.posture_weights is None
+                                 else self.posture_weights, n, "posture_weights"))
+        if np.any(self.integral_gain < 0) or self.posture_gain < 0 or not (0.0 <= self.vehicle_compensation <= 1.0):
+            raise ValueError("BaselineParams: integral_gain, posture_gain >= 0 and vehicle_compensation in [0, 1]")
         st("pinv_weights", _v(default_pinv_weights(self.kin, vd) if self.pinv_weights is None else self.pinv_weights, n,
                               "pinv_weights"))
         if np.any(self.m_d <= 0) or np.any(self.d_d <= 0) or np.any(self.tau_max <= 0):
@@ -129,7 +147,8 @@ class BaselineParams:
 @dataclass(frozen=True)
 class BaselineState:
     """t0_s (s), filters (force N, zeta (n,), tool position (3,) m and rotation (3, 3)), the force
-    integral int e_f (N s), the admittance velocity v_r (6,), the monitored first envelope breach."""
+    integral int e_f (N s), the admittance velocity v_r (6,), the monitored first envelope breach,
+    the inner loop's load estimate d_hat (n,) and the posture target q_nom (n_j,)."""
 
     t0_s: float
     f_filt_N: float
@@ -142,6 +161,8 @@ class BaselineState:
     breach_channel: str | None = None
     breach_value: float | None = None
     fault: bool = False
+    d_hat: np.ndarray | None = None
+    q_nom: np.ndarray | None = None
 
 
 def baseline_params_from_ppc(P: PPCParams, kind: Kind, stiffness_bound_Npm: float) -> BaselineParams:
@@ -161,6 +182,9 @@ def baseline_params_from_ppc(P: PPCParams, kind: Kind, stiffness_bound_Npm: floa
         rho_inf=P.rho_inf, decay=P.decay, pinv_weights=P.pinv_weights, joint_limit_gain=P.joint_limit_gain,
         level_gain=P.level_gain, force_filter_hz=P.force_filter_hz, velocity_filter_hz=P.velocity_filter_hz,
         pose_filter_hz=P.pose_filter_hz, contact_feedforward=bool(P.contact_feedforward),
+        integral_gain=P.integral_gain, integral_limit=P.integral_limit, posture_gain=P.posture_gain,
+        posture_weights=P.posture_weights, vehicle_compensation=P.vehicle_compensation,
+        compensation_row_weights=P.compensation_row_weights,
     )
 
 
@@ -181,8 +205,9 @@ def baseline_init(B: BaselineParams, inp: ControllerInput, ref: Reference) -> Ba
     u = _pack(inp, ref)
     if not np.all(np.isfinite(u)):
         return BaselineState(0.0, 0.0, np.zeros(n), None, None, 0.0, np.zeros(6), fault=True)
-    _, _, _, p_t, R_e, zeta = _measure(B, inp)
-    return BaselineState(float(inp.t_s), float(inp.f_meas_N), zeta, p_t, R_e, 0.0, np.zeros(6))
+    _, q, _, p_t, R_e, zeta = _measure(B, inp)
+    return BaselineState(float(inp.t_s), float(inp.f_meas_N), zeta, p_t, R_e, 0.0, np.zeros(6),
+                         d_hat=np.zeros(n), q_nom=np.array(q, dtype=float))
 
 
 def _null_task(B: BaselineParams, R_wb, q):
@@ -258,11 +283,30 @@ def baseline_step(B: BaselineParams, state: BaselineState, inp: ControllerInput,
     except np.linalg.LinAlgError:
         ok = False
     zr, okw = _weighted_least_norm(J, 1.0 / B.pinv_weights, xr, _null_task(B, R_wb, q))
-    tau = B.g * (zr - zf)
+    d_hat = np.zeros(n) if state.d_hat is None else state.d_hat
+    q_nom = q if state.q_nom is None else state.q_nom
+    if okw and B.posture_gain > 0:  # the posture task through its own (vehicle-cheap) projector
+        zp = np.zeros(n)
+        zp[nv:] = -B.posture_gain * (q - q_nom)
+        zpn, okp = _weighted_least_norm(J, 1.0 / B.posture_weights, np.zeros(6), zp)
+        zr, okw = (zr + zpn, True) if okp else (zr, False)
+    if okw and B.vehicle_compensation > 0 and nv > 0:  # the arm cancels the vehicle's velocity error
+        rv = J[:, :nv] @ (zf[:nv] - zr[:nv])
+        Ja = J[:, nv:]
+        W = B.compensation_row_weights
+        A = Ja.T @ (W[:, None] * Ja) + 1e-9 * np.eye(nj)
+        zr = zr.copy()
+        zr[nv:] -= B.vehicle_compensation * np.linalg.solve(A, Ja.T @ (W * rv))
+    tau = B.g * (zr - zf) + d_hat
     if B.contact_feedforward:
         tau = tau + f * J[0]
+    # the inner loop's integral (conditional integration at the effort limit, bounded)
     if not (ok and okw and np.all(np.isfinite(tau))):
         tau = np.zeros(n)
+    else:
+        dn = np.clip(d_hat - B.dt_s * B.integral_gain * (zf - zr), -B.integral_limit, B.integral_limit)
+        wind = ((tau >= B.tau_max) & (dn > d_hat)) | ((tau <= -B.tau_max) & (dn < d_hat))
+        d_hat = np.where(wind | ~np.isfinite(dn), d_hat, dn)
     tau = np.clip(tau, -B.tau_max, B.tau_max)
     tau_full[list(B.vehicle_dofs)] = tau[:nv]
     tau_full[6:] = tau[nv:]
@@ -278,7 +322,7 @@ def baseline_step(B: BaselineParams, state: BaselineState, inp: ControllerInput,
         i = int(np.argmax(outside))
         bt, bc, bv, new_breach = float(inp.t_s), CHANNELS[i], float(xi[i]), True
     e_z = zf - zr
-    new = BaselineState(state.t0_s, f, zf, p_t, R_e, integ, v_r, bt, bc, bv, False)
+    new = BaselineState(state.t0_s, f, zf, p_t, R_e, integ, v_r, bt, bc, bv, False, d_hat, q_nom)
     # no velocity envelope in a baseline: rho_zeta = 1, so xi_zeta = e_zeta
     tel = Telemetry(float(inp.t_s), e, rho, xi, eps, e_z, np.ones(n), e_z, zr, f,
                     bc is not None, new_breach, bt, bc, bv, "tracking")
