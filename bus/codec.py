@@ -155,7 +155,7 @@ def _choices(raw: Any, path: str) -> tuple[Any, ...]:
         return ()
     info: Any = msgspec.inspect.type_info(t)
     names = [name for name, index in _STEP.findall(path) if name]
-    for i, name in enumerate(names):
+    for name in names:
         if isinstance(info, msgspec.inspect.UnionType):
             structs = [x for x in info.types if isinstance(x, msgspec.inspect.StructType)]
             if name == "type" and structs and all(x.tag_field == "type" for x in structs):

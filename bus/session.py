@@ -43,7 +43,7 @@ from typing import Any, Callable, Literal
 
 import zenoh
 
-from .codec import BadMessage, decode, encode
+from .codec import _ENCODER, BadMessage, decode, encode
 from .keys import (
     REPLY_TYPES,
     TOPIC_TYPES,
@@ -329,6 +329,7 @@ def open_session(cfg: BusConfig | None = None) -> zenoh.Session:
 # BusNode
 
 _INLINE = threading.local()
+_encode_fast = _ENCODER.encode
 _PUT = zenoh.SampleKind.PUT
 
 
@@ -359,7 +360,11 @@ class BusPublisher:
             raise TypeError(f"{self.key} carries {self.msg_type.__name__} messages, not {type(msg).__name__}")
         if msg.robot != self.robot:
             raise ValueError(f"{self.key}: message is for robot {msg.robot!r}, this publisher's is {self.robot!r}")
-        self._pub.put(encode(msg))
+        try:
+            data = _encode_fast(msg)
+        except Exception:
+            data = encode(msg)  # raises BadMessage with the reason
+        self._pub.put(data)
         self.count += 1
 
     def put_bytes(self, data: bytes) -> None:
