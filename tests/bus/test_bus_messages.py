@@ -222,3 +222,16 @@ def test_field_comments_name_units():
         for name, text in comments[cls].items():
             if name.endswith(("_m", "_N", "_rad", "_radps", "_mps", "_s", "_hz")):
                 assert any(u in text for u in (" m", "N", "rad", "s,", "Hz", "m/s")), f"{cls}.{name}: {text}"
+
+
+def test_choice_constants_match_the_field_types():
+    def choices(cls, name):
+        f = next(f for f in msgspec.inspect.type_info(cls).fields if f.name == name)
+        return set(f.type.values)
+
+    import msgspec.inspect  # noqa: F401
+
+    assert choices(M.Command, "mode") == set(M.COMMAND_MODES)
+    assert choices(M.Telemetry, "controller_state") == set(M.CONTROLLER_STATES)
+    assert choices(M.Ops, "op") == set(M.OPS)
+    assert choices(M.Event, "severity") == set(M.SEVERITIES)
