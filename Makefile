@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/uvms bench sim
+	$(VENV)/bin/uvms up --scenario paper-sim
 	$(VENV)/bin/uvms run --scenario paper-sim --out runs/paper-sim --report
 
 test: $(STAMP)
