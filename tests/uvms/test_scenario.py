@@ -49,7 +49,8 @@ def one_error(text: str) -> str:
 
 
 def test_both_builtins_are_listed_and_load():
-    assert builtin_names() == ["paper-sim", "tank"]
+    assert builtin_names() == ["paper-current3x", "paper-force-sine", "paper-hertz", "paper-nonoise", "paper-sim",
+                               "paper-soft", "paper-stiff", "tank"]
     for name in builtin_names():
         s = load_scenario(name)
         assert s.name == name
@@ -64,7 +65,8 @@ def test_paper_sim_is_the_design_example():
     assert s.initial.force_N == 0.5
     assert s.initial.position_error_m == (0.05, -0.03)
     assert s.initial.vehicle_rpy_rad == (0.02, -0.03, 0.05)
-    assert s.initial.joints_rad == (0.0, 0.5, -0.5, 0.0)
+    # the arm posture is ours (the paper gives none): the hardened design's posture, docs/method.md
+    assert s.initial.joints_rad == (0.0, 1.3, -1.3, 0.0)
     assert (s.contact.stiffness, s.contact.exponent, s.contact.damping, s.contact.friction) == (300.0, 2.0, 0.0, 0.1)
     assert (s.current.model, s.current.amplitude_mps, s.current.period_s) == ("sine", (0.1, 0.1, 0.1), 50.0)
     assert s.noise.relative_std == 0.05
@@ -82,11 +84,16 @@ def test_paper_sim_is_the_design_example():
 
 
 def test_an_empty_file_has_the_paper_sim_defaults():
-    """Every section and key is optional, with the paper-sim values."""
+    """Every section and key is optional, with the paper-sim values, except the arm posture: paper-sim
+    starts at the hardened design's posture while the plant-side default (sim/config.py, not the
+    controller's to change) is still [0, 0.5, -0.5, 0]."""
     empty = loads_scenario("")
     paper = load_scenario("paper-sim")
     assert empty.name == "unnamed"
-    assert empty.model_copy(update={"name": paper.name, "description": paper.description}) == paper
+    assert empty.initial.joints_rad == (0.0, 0.5, -0.5, 0.0)
+    same_posture = empty.initial.model_copy(update={"joints_rad": paper.initial.joints_rad})
+    assert empty.model_copy(update={"name": paper.name, "description": paper.description,
+                                    "initial": same_posture}) == paper
 
 
 def test_tank_is_the_papers_section_4_2():
