@@ -65,6 +65,34 @@ def controller_node(scenario, bus: BusConfig, arm: bool, telemetry_every: int = 
                           bus, arm=arm, telemetry_every=telemetry_every)
 
 
+def console_description(scenario, robot: str = "uvms") -> dict:
+    """What the console (server/, which imports neither sim nor controller) needs to draw and
+    label the robot: the arm's DH rows, hull, thrusters, panel, limits, dofs, the reference."""
+    from uvms.loop import vehicle_wrench_limits
+    from uvms.report import dof_names
+
+    kin, vd = robot_description(scenario.robot.preset)
+    model = build_model(preset(scenario.robot.preset))
+    P, thr = model.params, model.params.thrusters
+    return {
+        "robot": robot, "scenario": scenario.name, "preset": scenario.robot.preset,
+        "control_period_s": scenario.timing.control_period_s,
+        "hull_m": [P.vehicle.length_m, P.vehicle.width_m, P.vehicle.height_m],
+        "arm": {"dh": kin.dh.tolist(), "r_body_arm0_m": kin.r_body_arm0_m.tolist(),
+                "R_body_arm0": kin.R_body_arm0.tolist(), "q_min_rad": kin.q_min_rad.tolist(),
+                "q_max_rad": kin.q_max_rad.tolist(),
+                "link_diameter_m": float(P.arm.links[0].diameter_m) if kin.n_joints else 0.06},
+        "thrusters": {"positions_body_m": np.asarray(thr.positions_body_m).tolist(),
+                      "directions_body": np.asarray(thr.directions_body).tolist(),
+                      "thrust_max_N": np.asarray(thr.thrust_max_N).tolist()},
+        "panel": {"x_m": float(P.contact.panel_x_m), "size_m": [1.0, 1.0], "center_yz_m": [0.0, 0.0]},
+        "force_min_N": scenario.performance.force_min_N, "force_max_N": scenario.performance.force_max_N,
+        "dofs": dof_names(len(vd) + kin.n_joints, kin.n_joints, vd), "vehicle_dofs": list(vd),
+        "tau_max": np.r_[vehicle_wrench_limits(model), model.joint_tau_max].tolist(),
+        "reference": scenario.reference.model_dump(mode="json"),
+    }
+
+
 def n_samples_of(scenario) -> int:
     return int(round(scenario.duration_s / scenario.timing.control_period_s)) + 1
 

@@ -1,0 +1,395 @@
+"""The console's web application (FastAPI, served by uvicorn): ``create_app(console, ...)``.
+
+- ``/`` serves ``web/`` (plain HTML/CSS/JS, no build step);
+- ``/api/...``: the REST API (OpenAPI at ``/api/openapi.json``, documentation at ``/api/docs``);
+- ``/ws/telemetry``: the telemetry websocket, one bounded drop-oldest queue per client
+  (``server.fanout``), frames at ``frame_hz`` carrying every controller sample since the previous
+  frame with its source time;
+- ``/viser/``: the 3D view, viser's own server bound to 127.0.0.1 and reverse-proxied here (HTTP
+  and websocket, ``server.proxy``), so that one address serves everything.
+
+Every command goes through the controller's own checks: parameters through its ``params``
+queryable (a refusal is a 422 with its reasons and changes nothing), ops and references through
+its audit/reference verdicts, reported in the answer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import msgspec
+import numpy as np
+from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+
+from uvms.bus.messages import ForceReference, OrientationReference, PathReference
+
+from . import recorder as recorder_mod
+from .description import ConsoleDescription, param_meta
+from .fanout import Fanout
+from .node import CHANNELS, ConsoleBus
+from .paths import path_at, sample_path, target_at
+
+__all__ = ["create_app", "WEB_DIR"]
+
+log = logging.getLogger("uvms.server")
+
+WEB_DIR = Path(__file__).resolve().parents[1] / "web"
+
+
+# ----------------------------------------------------------------------------------------------
+# request / response models (they document the API in OpenAPI)
+
+
+class OpsBody(BaseModel):
+    """An operator command."""
+
+    op: Literal["arm", "disarm", "estop", "reset", "pause", "resume"] = Field(
+        description="arm | disarm | estop (latched until reset) | reset | pause | resume (the simulator)")
+    by: str = Field("operator", max_length=64, description="who asks (audit log)")
+
+
+class OpsAnswer(BaseModel):
+    op: str
+    accepted: bool | None = Field(description="the controller's verdict; null when it gave none in time "
+                                              "(pause/resume are the simulator's)")
+    text: str
+
+
+class ParamsBody(BaseModel):
+    """A parameter change, applied all or nothing by the controller."""
+
+    changes: dict[str, Union[float, list[float], str]] = Field(
+        description="dotted scenario path -> value, e.g. {\"performance.force.rho_inf\": 0.4}")
+    by: str = Field("operator", max_length=64)
+
+
+class ParamsAnswer(BaseModel):
+    accepted: bool
+    reasons: list[str] = []
+    params: dict[str, Any]
+    meta: dict[str, dict] = Field(default_factory=dict, description="unit, guide range and meaning per key")
+
+
+class ReferenceBody(BaseModel):
+    """A new reference, as the bus Reference's fields (docs/scenario.md [reference.*])."""
+
+    path: dict[str, Any] = Field(description="{type: sine|line|waypoints, ...}, e.g. {\"type\": \"waypoints\", "
+                                             "\"points_m\": [[0, 0], [0.03, 0]], \"speed_mps\": 0.02}")
+    force: dict[str, Any] | None = Field(None, description="{type: constant|sine|step, value_N, ...}; "
+                                                           "default: the current force reference")
+    orientation: dict[str, Any] | None = Field(None, description="{rpy_rad: [r, p, y]}; default: current")
+    by: str = Field("operator", max_length=64)
+
+
+class ReferenceAnswer(BaseModel):
+    accepted: bool | None
+    text: str
+    reference: dict[str, Any]
+
+
+class PreviewAnswer(BaseModel):
+    feasible: bool
+    reasons: list[str]
+    duration_s: float
+    t_s: list[float]
+    points_m: list[list[float]]
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def _specs(console: ConsoleBus, body: ReferenceBody):
+    """(force, path, orientation) specs of a body, validated by the bus contract (ValueError)."""
+    try:
+        path = msgspec.convert(body.path, PathReference)
+        force = (msgspec.convert(body.force, ForceReference) if body.force is not None
+                 else console.reference.force)
+        orient = (msgspec.convert(body.orientation, OrientationReference) if body.orientation is not None
+                  else console.reference.orientation)
+    except (msgspec.ValidationError, ValueError, TypeError) as e:
+        raise ValueError(str(e)) from None
+    return force, path, orient
+
+
+def _panel_problems(desc: ConsoleDescription, pts: np.ndarray) -> list[str]:
+    p = desc.panel
+    (cy, cz), (sy, sz) = p.center_yz_m, p.size_m
+    out = []
+    if pts.size and (np.any(np.abs(pts[:, 0] - cy) > sy / 2) or np.any(np.abs(pts[:, 1] - cz) > sz / 2)):
+        out.append(f"path leaves the panel (y in [{cy - sy / 2:g}, {cy + sy / 2:g}] m, "
+                   f"z in [{cz - sz / 2:g}, {cz + sz / 2:g}] m)")
+    return out
+
+
+def _preview(console: ConsoleBus, force, path) -> dict:
+    t, pts = sample_path(path, 240)
+    reasons = _panel_problems(console.desc, pts)
+    d = console.desc
+    if not d.force_min_N <= force.value_N <= d.force_max_N:
+        reasons.append(f"force.value_N {force.value_N:g} N outside [f_min, f_max] = "
+                       f"[{d.force_min_N:g}, {d.force_max_N:g}] N")
+    tr = console.truth
+    tel = console.telemetry
+    if tr is not None and tel is not None and tel.controller_state in ("armed", "breach-safe"):
+        # the (armed) controller refuses a reference whose first point puts the error outside its
+        # envelope now; say so before sending (the controller stays the authority)
+        p0 = path_at(path, 0.0)
+        for i, c in ((0, "y"), (1, "z")):
+            e = tr.p_world_tool_m[1 + i] - p0[i]
+            lo, hi = tel.lo[1 + i], tel.hi[1 + i]
+            if not lo < e < hi:
+                reasons.append(f"start point: e_{c} would be {e * 1e3:+.1f} mm, outside its envelope "
+                               f"({lo * 1e3:.1f}, {hi * 1e3:.1f}) mm now; start the path at the tool")
+    return {"feasible": not reasons, "reasons": reasons, "duration_s": float(t[-1]),
+            "t_s": t.tolist(), "points_m": pts.tolist()}
+
+
+def create_app(console: ConsoleBus, *, recordings_dir: Path | None = None, viser_port: int | None = None,
+               frame_hz: float = 50.0, web_dir: Path = WEB_DIR, queue_frames: int = 8,
+               scene=None, recorder=None) -> FastAPI:
+    """The FastAPI application of one console (``console``: its bus edge)."""
+    fanout = Fanout(maxsize=queue_frames)
+    desc = console.desc
+    state: dict[str, Any] = {"frames": 0, "last_event": console.last_event_id(), "t0": time.time()}
+
+    async def produce() -> None:
+        period = 1.0 / frame_hz
+        enc = msgspec.json.Encoder()
+        next_t = time.monotonic()
+        k = 0
+        while True:
+            next_t += period
+            try:
+                samples = console.take_samples()
+                frame: dict[str, Any] = {"type": "frame", "k": k, "wall": time.time(),
+                                         "t_s": console.sim_time(), "samples": samples}
+                tr = console.truth
+                if tr is not None:
+                    frame["tool"] = tr.p_world_tool_m
+                    frame["current"] = tr.current_world_mps
+                    frame["u"] = tr.u_thrust_N
+                yz, fd = target_at(console.reference, console.sim_time())
+                frame["target"] = [float(yz[0]), float(yz[1])]
+                evs = console.events_since(state["last_event"])
+                if evs:
+                    state["last_event"] = evs[-1]["id"]
+                    frame["events"] = evs
+                if k % 5 == 0:
+                    st = console.status()
+                    st["links"]["ws_clients"] = len(fanout.clients)
+                    frame["status"] = st
+                fanout.publish(enc.encode(frame).decode())
+                state["frames"] = k = k + 1
+            except Exception:  # the producer must live on
+                log.exception("frame producer failed")
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+            if time.monotonic() - next_t > 1.0:
+                next_t = time.monotonic()  # do not try to catch up a backlog
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        task = asyncio.create_task(produce())
+        proxy = None
+        if viser_port is not None:
+            from .proxy import ViserProxy
+
+            proxy = ViserProxy(viser_port)
+            app.state.proxy = proxy
+        try:
+            yield
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            if proxy is not None:
+                await proxy.aclose()
+
+    app = FastAPI(title="uvms console", version="1", lifespan=lifespan,
+                  description="Watch, steer and record the UVMS: status, parameters (validated by the "
+                              "controller), references, operations, recordings; telemetry on the "
+                              "websocket /ws/telemetry; the 3D view under /viser/.",
+                  openapi_url="/api/openapi.json", docs_url="/api/docs", redoc_url=None)
+    app.state.console = console
+    app.state.fanout = fanout
+    app.state.scene = scene
+
+    # -- status and description ---------------------------------------------------------------
+
+    @app.get("/api/status", summary="Link states, controller state, loop rate, alarms")
+    def get_status() -> dict:
+        st = console.status()
+        st["links"]["browser_server"] = "up"  # this very request came through
+        st["links"]["ws_clients"] = len(fanout.clients)
+        st["clients"] = fanout.info()
+        st["frames"] = state["frames"]
+        st["frame_hz"] = frame_hz
+        st["recording"] = recorder.current_info() if recorder is not None else None
+        return st
+
+    @app.get("/api/description", summary="The robot as the console draws it (arm, hull, panel, limits)")
+    def get_description() -> dict:
+        d = msgspec.to_builtins(desc)
+        d["channels"] = list(CHANNELS)
+        d["reference_now"] = msgspec.to_builtins(console.reference)
+        d["frame_hz"] = frame_hz
+        d["viser"] = viser_port is not None
+        return d
+
+    @app.get("/api/events", summary="Recent events (alarms, watchdogs, audit, operator commands)")
+    def get_events(after: int = 0, limit: int = 200) -> list[dict]:
+        return console.events_since(after, min(max(limit, 1), 500))
+
+    # -- parameters ---------------------------------------------------------------------------------
+
+    def _params_answer(reply) -> dict:
+        return {"accepted": reply.accepted, "reasons": list(reply.reasons), "params": dict(reply.params),
+                "meta": {k: param_meta(k) for k in reply.params}}
+
+    @app.get("/api/params", response_model=ParamsAnswer, summary="The controller's live parameters")
+    def get_params() -> dict:
+        try:
+            reply = console.params(None)
+        except TimeoutError as e:
+            raise HTTPException(503, f"no controller answers: {e}") from None
+        except Exception as e:
+            raise HTTPException(502, f"params query failed: {e}") from None
+        return _params_answer(reply)
+
+    @app.post("/api/params", response_model=ParamsAnswer,
+              responses={422: {"description": "refused: the reasons, nothing changed"}},
+              summary="Change parameters (all or nothing; validated by the controller)")
+    def post_params(body: ParamsBody):
+        if not body.changes:
+            raise HTTPException(422, {"reasons": ["changes: name at least one parameter"]})
+        try:
+            reply = console.params(dict(body.changes), by=body.by)
+        except TimeoutError as e:
+            raise HTTPException(503, f"no controller answers: {e}") from None
+        except ValueError as e:  # the bus contract refused the request itself
+            raise HTTPException(422, {"reasons": [str(e)], "params": {}}) from None
+        ans = _params_answer(reply)
+        if not reply.accepted:
+            return JSONResponse(status_code=422, content={"detail": ans})
+        return ans
+
+    # -- references ----------------------------------------------------------------------------------
+
+    @app.post("/api/reference/preview", response_model=PreviewAnswer,
+              summary="Sample a trajectory and check it before sending it")
+    def post_preview(body: ReferenceBody) -> dict:
+        try:
+            force, path, _ = _specs(console, body)
+        except ValueError as e:
+            raise HTTPException(422, {"reasons": [str(e)]}) from None
+        return _preview(console, force, path)
+
+    @app.post("/api/reference", response_model=ReferenceAnswer,
+              responses={422: {"description": "invalid, infeasible, or refused by the controller"}},
+              summary="Send a new reference (path, force, orientation), starting now")
+    def post_reference(body: ReferenceBody):
+        try:
+            force, path, orient = _specs(console, body)
+        except ValueError as e:
+            raise HTTPException(422, {"reasons": [str(e)]}) from None
+        pre = _preview(console, force, path)
+        if not pre["feasible"]:
+            raise HTTPException(422, {"reasons": pre["reasons"]})
+        res = console.send_reference(force, path, orient, by=body.by)
+        out = {"accepted": res["accepted"], "text": res["text"],
+               "reference": msgspec.to_builtins(res["reference"])}
+        if res["accepted"] is False:
+            return JSONResponse(status_code=422, content={"detail": {"reasons": [res["text"]], **out}})
+        if scene is not None and res["accepted"]:
+            scene.set_reference(res["reference"])
+        return out
+
+    # -- operations -----------------------------------------------------------------------------------
+
+    @app.post("/api/ops", response_model=OpsAnswer,
+              summary="arm / disarm / estop / reset (the controller's) or pause / resume (the simulator's)")
+    def post_ops(body: OpsBody) -> dict:
+        return console.send_op(body.op, body.by)
+
+    # -- recordings -----------------------------------------------------------------------------------
+
+    @app.get("/api/recordings", summary="Recorded live runs (.rrd): name, size, duration; how to open them")
+    def get_recordings() -> dict:
+        items = recorder_mod.list_recordings(recordings_dir) if recordings_dir else []
+        for it in items:
+            it["url"] = f"/api/recordings/{it['name']}"
+        return {"directory": str(recordings_dir) if recordings_dir else None, "recordings": items,
+                "open_with": ["rerun FILE.rrd  (the native viewer, ships with rerun-sdk: .venv/bin/rerun)",
+                              "rerun --serve-web FILE.rrd  (the local web viewer)"]}
+
+    @app.get("/api/recordings/{name}", summary="Download one recording", response_class=FileResponse)
+    def get_recording(name: str):
+        if recordings_dir is None:
+            raise HTTPException(404, "no recordings directory")
+        path = recorder_mod.recording_path(recordings_dir, name)
+        if path is None:
+            raise HTTPException(404, f"no recording {name!r}")
+        return FileResponse(path, media_type="application/octet-stream", filename=path.name)
+
+    # -- the telemetry websocket ----------------------------------------------------------------------
+
+    @app.websocket("/ws/telemetry")
+    async def ws_telemetry(ws: WebSocket) -> None:
+        await ws.accept()
+        client = fanout.add(ws.query_params.get("name", ""))
+        pump = asyncio.create_task(fanout.pump(client, ws.send_text))
+
+        async def read() -> None:
+            while True:
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return
+
+        reader = asyncio.create_task(read())
+        try:
+            await asyncio.wait({pump, reader}, return_when=asyncio.FIRST_COMPLETED)
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        finally:
+            fanout.remove(client)
+            for t in (pump, reader):
+                t.cancel()
+            for t in (pump, reader):
+                with contextlib.suppress(BaseException):
+                    await t
+            with contextlib.suppress(Exception):
+                await ws.close()
+
+    # -- the 3D view (viser, reverse-proxied) -------------------------------------------------------
+
+    if viser_port is not None:
+
+        @app.get("/viser", include_in_schema=False)
+        async def viser_root() -> RedirectResponse:
+            return RedirectResponse("/viser/")
+
+        @app.get("/viser/{path:path}", include_in_schema=False)
+        async def viser_http(path: str, request: Request):
+            return await request.app.state.proxy.http(path)
+
+        @app.websocket("/viser")
+        async def viser_ws(ws: WebSocket) -> None:
+            await ws.app.state.proxy.websocket(ws)
+
+    # -- the web client -------------------------------------------------------------------------------
+
+    if web_dir.is_dir():
+        app.mount("/", StaticFiles(directory=str(web_dir), html=True), name="web")
+    return app
+
+
+def jsonable(x: Any) -> Any:  # pragma: no cover - debugging helper
+    return json.loads(msgspec.json.encode(x))

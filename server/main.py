@@ -1,0 +1,94 @@
+"""Run one console: ``python -m uvms.server --description FILE [bus flags] [--port N]``.
+
+Joins the bus (``server.node``), starts viser on 127.0.0.1 (``server.scene``), the live recorder
+(``server.recorder``) and the web application (``server.app``) under uvicorn, prints
+``uvms console: http://HOST:PORT/`` once the port is listening, and stops everything on SIGINT
+or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import socket
+import sys
+from pathlib import Path
+
+__all__ = ["main", "serve", "SNDBUF_BYTES"]
+
+#: kernel send buffer of each client connection, bytes (about 2 s of telemetry frames)
+SNDBUF_BYTES = 256 * 1024
+
+
+def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: Path | None = None,
+          viser: bool = True, frame_hz: float = 50.0, record: bool = True, stream=sys.stdout) -> int:
+    import uvicorn
+
+    from .app import create_app
+    from .node import ConsoleBus
+
+    console = ConsoleBus(bus, desc)
+    scene = None
+    recorder = None
+    try:
+        viser_port = None
+        if viser:
+            from .scene import Scene
+
+            scene = Scene(console)
+            viser_port = scene.port
+        if record and recordings_dir is not None:
+            from .recorder import LiveRecorder
+
+            recorder = LiveRecorder(console, Path(recordings_dir))
+        app = create_app(console, recordings_dir=Path(recordings_dir) if recordings_dir else None,
+                         viser_port=viser_port, frame_hz=frame_hz, scene=scene, recorder=recorder)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # accepted sockets inherit it: a client that stops reading holds at most this much in the
+        # kernel (then its own queue drops its oldest frames) instead of megabytes of stale frames
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SNDBUF_BYTES)
+        sock.bind((host, port))
+        sock.listen(128)
+        bound = sock.getsockname()[1]
+        config = uvicorn.Config(app, log_level="warning", ws="websockets-sansio", lifespan="on",
+                                timeout_graceful_shutdown=2)
+        server = uvicorn.Server(config)
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        print(f"uvms console: http://{shown}:{bound}/", file=stream, flush=True)
+        server.run(sockets=[sock])
+    finally:
+        if recorder is not None:
+            recorder.close()
+        if scene is not None:
+            scene.close()
+        console.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    from uvms.bus.session import add_bus_arguments, bus_config_from_args
+
+    from .description import load_description
+
+    p = argparse.ArgumentParser(prog="python -m uvms.server", description="the uvms console (web server)")
+    p.add_argument("--description", required=True, metavar="FILE|JSON",
+                   help="the robot description written by the composition root (uvms.nodes.console_description)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free port)")
+    p.add_argument("--recordings", default="runs/live", metavar="DIR",
+                   help="where live runs are recorded (default runs/live)")
+    p.add_argument("--no-record", action="store_true", help="do not record live runs")
+    p.add_argument("--no-3d", action="store_true", help="no viser 3D view")
+    p.add_argument("--frame-hz", type=float, default=50.0, help="telemetry frames per second (default 50)")
+    add_bus_arguments(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    try:
+        desc = load_description(args.description)
+        bus = bus_config_from_args(args)
+    except (OSError, ValueError) as e:
+        print(f"uvms console: {e}", file=sys.stderr)
+        return 2
+    return serve(bus, desc, host=args.host, port=args.port, recordings_dir=Path(args.recordings),
+                 viser=not args.no_3d, frame_hz=args.frame_hz, record=not args.no_record)

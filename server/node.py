@@ -1,0 +1,352 @@
+"""The console's edge on the bus: one :class:`ConsoleBus` per server process.
+
+It subscribes to telemetry, truth, state, command and events, watches every role's liveliness,
+declares itself alive as ``server``, publishes ops and references and queries the controller's
+``params`` queryable. Zenoh's callbacks run inline and only store: the latest message of each
+topic, and, on each Telemetry (the controller's 100 Hz view of the law), one compact *sample*
+joining it with the latest truth, state and command, stamped with the source time ``t``. The
+websocket fan-out (``server.app``) takes the pending samples at its own rate; nothing here waits
+on a browser.
+
+Listeners (``add_listener``) get every bus event and every operator command (the recorder writes
+both); ``wait_event`` lets a REST handler wait for the controller's verdict on an op or a
+reference (its ``audit`` / ``reference`` events).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from typing import Any, Callable
+
+import msgspec
+
+from uvms.bus.messages import (
+    Command,
+    Event,
+    ForceReference,
+    Ops,
+    OrientationReference,
+    ParamsReply,
+    ParamsRequest,
+    Reference,
+    State,
+    Telemetry,
+    Truth,
+)
+from uvms.bus.session import BusConfig, BusNode
+
+from .description import ConsoleDescription
+
+__all__ = ["ConsoleBus", "CHANNELS", "NEAR_BREACH"]
+
+log = logging.getLogger("uvms.server")
+
+CHANNELS = ("f", "y", "z", "o1", "o2", "o3")
+#: a normalised error beyond this fraction of its bound is a near-breach (coloured, announced)
+NEAR_BREACH = 0.8
+#: a message older than this (wall clock) no longer counts as fresh, s
+FRESH_S = 0.5
+
+
+def _initial_reference(desc: ConsoleDescription) -> Reference:
+    r = desc.reference or {}
+    try:
+        return msgspec.convert({"robot": desc.robot, "t_s": 0.0, **r, "start_t_s": 0.0}, Reference)
+    except (msgspec.ValidationError, ValueError):
+        return Reference(robot=desc.robot, t_s=0.0)
+
+
+class ConsoleBus:
+    """The server's BusNode and what it keeps of the bus (thread-safe)."""
+
+    def __init__(self, cfg: BusConfig, desc: ConsoleDescription, *, max_samples: int = 4000,
+                 max_events: int = 500):
+        self.desc = desc
+        self.robot = cfg.robot
+        self._lock = threading.Lock()
+        self._cv = threading.Condition(self._lock)
+        self.telemetry: Telemetry | None = None
+        self.truth: Truth | None = None
+        self.state: State | None = None
+        self.command: Command | None = None
+        self._wall: dict[str, float] = {}
+        self._counts: collections.Counter[str] = collections.Counter()
+        self._samples: collections.deque = collections.deque(maxlen=max_samples)
+        self.events: collections.deque = collections.deque(maxlen=max_events)
+        self._event_id = 0
+        self._listeners: list[Callable[[str, dict], None]] = []
+        self.reference: Reference = _initial_reference(desc)
+        self.paused = False
+        self.pilot: dict | None = None
+        self._rtf = 0.0
+        self._rtf_mark: tuple[float, float] | None = None  # (wall, t_s)
+        self.node = BusNode(cfg, on_bad=self._on_bad)
+        n = self.node
+        self.pub_ops = n.publisher("ops")
+        self.pub_ref = n.publisher("reference")
+        self.pub_events = n.publisher("events")
+        n.subscribe("telemetry", self._on_telemetry)
+        n.subscribe("truth", self._on_truth)
+        n.subscribe("state", self._on_state)
+        n.subscribe("command", self._on_command)
+        n.subscribe("events", self._on_event)
+        n.watch_alive("*", self._on_alive)
+        n.declare_alive("server")
+
+    # -- lifecycle --------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        self.node.close()
+
+    def add_listener(self, fn: Callable[[str, dict], None]) -> None:
+        """``fn(kind, item)``: kind "event" (a bus event as a dict) or "command" (an operator
+        command as a dict); runs on the caller's thread: must not block."""
+        self._listeners.append(fn)
+
+    def _notify(self, kind: str, item: dict) -> None:
+        for fn in list(self._listeners):
+            try:
+                fn(kind, item)
+            except Exception:  # a listener must never break the bus edge
+                log.exception("console listener failed")
+
+    # -- callbacks (Zenoh's network thread: store and return) ------------------------------------
+
+    def _on_bad(self, topic: str, reason: str) -> None:
+        self._counts[f"bad:{topic}"] += 1
+
+    def _on_truth(self, m: Truth) -> None:
+        self.truth = m
+        self._wall["truth"] = time.monotonic()
+
+    def _on_state(self, m: State) -> None:
+        now = time.monotonic()
+        self.state = m
+        self._wall["state"] = now
+        mark = self._rtf_mark
+        if mark is None or now - mark[0] > 10.0 or m.t_s < mark[1]:
+            self._rtf_mark = (now, m.t_s)
+        elif now - mark[0] >= 1.0:
+            self._rtf = (m.t_s - mark[1]) / (now - mark[0])
+            self._rtf_mark = (now, m.t_s)
+
+    def _on_command(self, m: Command) -> None:
+        self.command = m
+        self._wall["command"] = time.monotonic()
+
+    def _on_telemetry(self, m: Telemetry) -> None:
+        self.telemetry = m
+        self._wall["telemetry"] = time.monotonic()
+        tr, st, cmd = self.truth, self.state, self.command
+        f_d = m.f_filt_N - m.e[0]
+        sample = {
+            "t": m.t_s,
+            "f": tr.f_true_N if tr is not None else (st.f_meas_N if st is not None else m.f_filt_N),
+            "fm": st.f_meas_N if st is not None else m.f_filt_N,
+            "ff": m.f_filt_N,
+            "fd": f_d,
+            "e": m.e, "lo": m.lo, "hi": m.hi, "xi": m.xi,
+            "ez": m.e_zeta, "rz": m.rho_zeta,
+            "tau": cmd.tau if cmd is not None else (),
+            "u": tr.u_thrust_N if tr is not None else (),
+            "b": m.breach, "s": m.controller_state,
+        }
+        with self._lock:
+            self._samples.append(sample)
+
+    def _on_event(self, m: Event) -> None:
+        self._add_event({"t_s": m.t_s, "kind": m.kind, "severity": m.severity, "text": m.text,
+                         "source": m.source})
+
+    def _on_alive(self, role: str, alive: bool) -> None:
+        self._add_event({"t_s": self.sim_time(), "kind": "liveliness",
+                         "severity": "info" if alive else "alarm",
+                         "text": f"{role} {'appeared' if alive else 'lost'} (seen by the console)",
+                         "source": "server"})
+
+    def _add_event(self, ev: dict) -> None:
+        with self._cv:
+            self._event_id += 1
+            ev = {"id": self._event_id, "wall": time.time(), **ev}
+            self.events.append(ev)
+            self._cv.notify_all()
+        self._notify("event", ev)
+
+    # -- reading ------------------------------------------------------------------------------------
+
+    def take_samples(self) -> list[dict]:
+        """The samples that arrived since the last call (oldest first)."""
+        with self._lock:
+            out = list(self._samples)
+            self._samples.clear()
+        return out
+
+    def sim_time(self) -> float:
+        """The latest source time seen (the plant's simulated time), s."""
+        st = self.state
+        if st is not None:
+            return st.t_s
+        tel = self.telemetry
+        return tel.t_s if tel is not None else 0.0
+
+    def fresh(self, topic: str, within_s: float = FRESH_S) -> bool:
+        w = self._wall.get(topic)
+        return w is not None and time.monotonic() - w <= within_s
+
+    def events_since(self, after_id: int = 0, limit: int = 200) -> list[dict]:
+        with self._lock:
+            evs = [e for e in self.events if e["id"] > after_id]
+        return evs[-limit:]
+
+    def last_event_id(self) -> int:
+        with self._lock:
+            return self._event_id
+
+    def wait_event(self, pred: Callable[[dict], bool], after_id: int, timeout_s: float) -> dict | None:
+        """The first event after ``after_id`` matching ``pred``, waiting up to ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                for e in self.events:
+                    if e["id"] > after_id and pred(e):
+                        return e
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(left)
+
+    def links(self) -> dict:
+        """Link states as the server sees them."""
+        peers = len(self.node.peers()) if not self.node.closed else 0
+        return {
+            "server_bus": "up" if peers > 0 else "down",
+            "bus_peers": peers,
+            "controller_alive": self.node.is_alive("controller"),
+            "plant_alive": self.node.is_alive("plant") or self.node.is_alive("rig"),
+            "telemetry_fresh": self.fresh("telemetry"),
+            "state_fresh": self.fresh("state"),
+        }
+
+    def alarms(self) -> list[dict]:
+        """Active alarms: lost processes, stale streams, e-stop, breaches and near-breaches."""
+        out: list[dict] = []
+        links = self.links()
+        if links["server_bus"] != "up":
+            out.append({"kind": "link", "severity": "alarm", "text": "console not connected to the bus"})
+        if not links["controller_alive"]:
+            out.append({"kind": "link", "severity": "alarm", "text": "controller not alive"})
+        if not links["plant_alive"]:
+            out.append({"kind": "link", "severity": "alarm", "text": "plant not alive"})
+        elif not links["state_fresh"] and not self.paused:
+            out.append({"kind": "link", "severity": "alarm", "text": "no fresh state from the plant"})
+        tel = self.telemetry if self.fresh("telemetry", 2.0) else None
+        if tel is not None:
+            if tel.controller_state == "estop":
+                out.append({"kind": "estop", "severity": "alarm", "text": "e-stop latched: reset to clear"})
+            if tel.breach:
+                out.append({"kind": "breach", "severity": "alarm",
+                            "text": f"breach latched on {tel.breach_channel} at t = {tel.breach_t_s:.3f} s"})
+            for c, frac in self.near_breach(tel).items():
+                out.append({"kind": "near-breach", "severity": "warning",
+                            "text": f"e_{c} at {frac * 100:.0f} % of its bound", "channel": c})
+        return out
+
+    @staticmethod
+    def near_breach(tel: Telemetry) -> dict[str, float]:
+        """Channels whose error is beyond NEAR_BREACH of its bound: channel -> fraction of the bound."""
+        out = {}
+        for c, e, lo, hi in zip(CHANNELS, tel.e, tel.lo, tel.hi):
+            bound = hi if e >= 0 else -lo
+            if bound > 0:
+                frac = abs(e) / bound
+                if frac >= NEAR_BREACH:
+                    out[c] = frac
+        return out
+
+    def status(self) -> dict:
+        tel, cmd = self.telemetry, self.command
+        return {
+            "robot": self.robot,
+            "scenario": self.desc.scenario,
+            "t_s": self.sim_time(),
+            "links": self.links(),
+            "controller_state": tel.controller_state if tel is not None else None,
+            "mode": cmd.mode if cmd is not None else None,
+            "armed": bool(cmd.armed) if cmd is not None else False,
+            "loop_rate_hz": tel.loop_rate_hz if tel is not None else 0.0,
+            "real_time_factor": round(self._rtf, 3),
+            "paused": self.paused,
+            "breach": bool(tel.breach) if tel is not None else False,
+            "alarms": self.alarms(),
+            "pilot": self.pilot,
+            "bad_messages": {k[4:]: v for k, v in self._counts.items() if k.startswith("bad:")},
+        }
+
+    # -- commanding -----------------------------------------------------------------------------------
+
+    def _command_event(self, text: str, by: str, **extra: Any) -> None:
+        """Say what the operator asked on the bus (an audit event) and to the listeners."""
+        self.pilot = {"by": by, "wall": time.time()}
+        item = {"t_s": self.sim_time(), "by": by, "text": text, **extra}
+        self._notify("command", item)
+        try:
+            self.pub_events.put(Event(robot=self.robot, t_s=self.sim_time(), seq=self.pub_events.next_seq(),
+                                      kind="operator", severity="info", text=f"{by}: {text}",
+                                      source="server"))
+        except Exception:
+            log.exception("could not publish the operator event")
+
+    def send_op(self, op: str, by: str, wait_s: float = 1.5) -> dict:
+        """Publish an Ops; for controller ops wait for its audit verdict. Returns
+        {"op", "accepted": bool | None, "text"}."""
+        after = self.last_event_id()
+        msg = Ops(robot=self.robot, t_s=self.sim_time(), seq=self.pub_ops.next_seq(), op=op, by=by)
+        self.pub_ops.put(msg)
+        self._command_event(f"op {op}", by, op=op)
+        if op in ("pause", "resume"):
+            self.paused = op == "pause"
+        prefix = f"{op} by {by}:"
+        ev = self.wait_event(lambda e: e["kind"] == "audit" and e["source"] == "controller"
+                             and e["text"].startswith(prefix), after, wait_s)
+        if ev is None:
+            return {"op": op, "accepted": None, "text": "no verdict from the controller within "
+                                                        f"{wait_s:g} s"}
+        return {"op": op, "accepted": ": accepted" in ev["text"], "text": ev["text"]}
+
+    def send_reference(self, force: ForceReference, path, orientation: OrientationReference | None,
+                       by: str, wait_s: float = 1.5) -> dict:
+        """Publish a Reference starting now (the latest source time); wait for the controller's
+        verdict (its ``reference`` event). Returns {"accepted": bool | None, "text", "reference"}."""
+        now = self.sim_time()
+        ref = Reference(robot=self.robot, t_s=now, seq=self.pub_ref.next_seq(), force=force, path=path,
+                        orientation=orientation or self.reference.orientation, start_t_s=now)
+        after = self.last_event_id()
+        self.pub_ref.put(ref)
+        self._command_event(f"reference {path.type} (f_d {force.type} {force.value_N:g} N)", by,
+                            reference=msgspec.to_builtins(ref))
+        ev = self.wait_event(lambda e: e["kind"] == "reference" and e["source"] == "controller",
+                             after, wait_s)
+        if ev is None:
+            return {"accepted": None, "text": f"no verdict from the controller within {wait_s:g} s",
+                    "reference": ref}
+        accepted = "refused" not in ev["text"]
+        if accepted:
+            self.reference = ref
+        return {"accepted": accepted, "text": ev["text"], "reference": ref}
+
+    def params(self, changes: dict | None = None, by: str = "console", timeout_s: float = 3.0) -> ParamsReply:
+        """Get (``changes`` None) or set parameters through the controller's queryable (blocking:
+        never from a Zenoh callback). Raises TimeoutError when no controller answers."""
+        if changes:
+            req = ParamsRequest(robot=self.robot, t_s=self.sim_time(), op="set", changes=changes, by=by)
+        else:
+            req = ParamsRequest(robot=self.robot, t_s=self.sim_time(), op="get", by=by)
+        reply = self.node.query("params", req, timeout_s=timeout_s)
+        if changes:
+            self._command_event(f"params set {changes}: "
+                                f"{'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
+                                by, changes=changes, accepted=reply.accepted)
+        return reply

@@ -1,0 +1,193 @@
+"""The console server against real processes: a real uvicorn server (``python -m uvms.server``),
+the controller and the plant on a private loopback bus. REST API, validation by the controller,
+the telemetry websocket's rate and isolation of a stalled client, e-stop, the 3D proxy and the
+recordings."""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import websockets
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from console_helpers import ConsoleSystem, pid_alive  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def system(tmp_path_factory):
+    s = ConsoleSystem(tmp_path_factory.mktemp("console"), scenario="tank", viser=False, record=False)
+    s.start()
+    try:
+        yield s
+    finally:
+        pids = s.pids()
+        s.stop()
+        time.sleep(0.2)
+        assert not [p for p in pids if pid_alive(p)], "a process survived the system"
+
+
+async def _frames(url: str, seconds: float, name: str = "") -> list[dict]:
+    out = []
+    async with websockets.connect(url + f"?name={name}", max_size=None) as ws:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            out.append(json.loads(await asyncio.wait_for(ws.recv(), 5.0)))
+    return out
+
+
+def frames(system, seconds: float) -> list[dict]:
+    return asyncio.run(_frames(system.url.replace("http", "ws") + "/ws/telemetry", seconds))
+
+
+def test_status_shows_every_link_the_controller_and_its_loop_rate(system):
+    st = system.wait(lambda s: s["loop_rate_hz"] > 100 and s["real_time_factor"] > 0, 10.0, "loop rate")
+    links = st["links"]
+    assert links["server_bus"] == "up" and links["controller_alive"] and links["plant_alive"]
+    assert links["browser_server"] == "up"
+    assert st["controller_state"] in ("armed", "breach-safe")
+    assert isinstance(st["alarms"], list)
+    assert st["real_time_factor"] > 0.3
+
+
+def test_the_api_is_documented_in_openapi(system):
+    spec = system.get("/api/openapi.json").json()
+    for path in ("/api/status", "/api/params", "/api/reference", "/api/reference/preview", "/api/ops",
+                 "/api/recordings", "/api/recordings/{name}", "/api/description", "/api/events"):
+        assert path in spec["paths"], path
+    assert set(spec["paths"]["/api/params"]) == {"get", "post"}
+    assert "422" in spec["paths"]["/api/params"]["post"]["responses"]
+
+
+def test_a_refused_parameter_gives_the_controllers_reasons_and_changes_nothing(system):
+    before = system.get("/api/params").json()
+    assert before["accepted"] and before["meta"]["performance.position.rho_inf"]["unit"] == "m"
+    system.armed_and_tracking()
+    r = system.post("/api/params", {"changes": {"performance.position.M_upper": 1e-6,
+                                                "performance.position.M_lower": 1e-6,
+                                                "performance.position.rho_inf": 1e-7}, "by": "test"})
+    assert r.status_code == 422
+    reasons = r.json()["detail"]["reasons"]
+    assert any("envelope y" in x or "envelope z" in x for x in reasons), reasons
+    r = system.post("/api/params", {"changes": {"performance.force.rho_infinity": 0.5}, "by": "test"})
+    assert r.status_code == 422 and "unknown parameter" in r.json()["detail"]["reasons"][0]
+    after = system.get("/api/params").json()
+    assert after["params"] == before["params"]
+    # an acceptable change is applied, and put back
+    r = system.post("/api/params", {"changes": {"controller.velocity_filter_hz": 150.0}, "by": "test"})
+    assert r.status_code == 200 and r.json()["params"]["controller.velocity_filter_hz"] == 150.0
+    r = system.post("/api/params", {"changes": {"controller.velocity_filter_hz":
+                                                before["params"]["controller.velocity_filter_hz"]}, "by": "test"})
+    assert r.status_code == 200
+    evs = system.get("/api/events").json()
+    assert any(e["kind"] == "operator" and "params set" in e["text"] for e in evs)
+
+
+def test_a_bad_reference_is_refused_naming_the_field(system):
+    r = system.post("/api/reference", {"path": {"type": "waypoints", "points_m": [[0.0, 0.0]]}})
+    assert r.status_code == 422 and "points_m" in r.json()["detail"]["reasons"][0]
+    r = system.post("/api/reference", {"path": {"type": "spiral"}})
+    assert r.status_code == 422
+    r = system.post("/api/reference/preview", {"path": {"type": "line", "start_m": [0, 0], "end_m": [2.0, 0],
+                                                        "period_s": 10}})
+    assert r.status_code == 200 and not r.json()["feasible"]
+    assert any("leaves the panel" in x for x in r.json()["reasons"])
+
+
+def settled(system, timeout_s: float = 30.0) -> dict:
+    """Armed, tracking, and the position errors well inside their bands: the latest frame."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        system.armed_and_tracking()
+        fr = [f for f in frames(system, 0.3) if f["samples"]][-1]
+        s = fr["samples"][-1]
+        if s["s"] == "armed" and not s["b"] and abs(s["xi"][1]) < 0.3 and abs(s["xi"][2]) < 0.3:
+            return fr
+    raise TimeoutError("the controller did not settle")
+
+
+def test_a_new_trajectory_moves_the_target_then_the_tool(system):
+    fr = settled(system)
+    tool = np.array(fr["tool"])
+    start = [round(float(tool[1]), 4), round(float(tool[2]), 4)]
+    goal = [start[0] + 0.03, start[1]]
+    body = {"path": {"type": "waypoints", "points_m": [start, goal], "speed_mps": 0.03}, "by": "test"}
+    pre = system.post("/api/reference/preview", body).json()
+    assert pre["feasible"], pre["reasons"]
+    assert pre["points_m"][0] == pytest.approx(start) and pre["points_m"][-1] == pytest.approx(goal)
+    r = system.post("/api/reference", body)
+    assert r.status_code == 200, r.text
+    assert r.json()["accepted"] is True, r.json()
+    got = frames(system, 3.0)
+    targets = np.array([f["target"] for f in got])
+    tools = np.array([f["tool"] for f in got if "tool" in f])
+    assert abs(targets[-1][0] - goal[0]) < 1e-3  # the target reached the goal (1 s of motion)
+    assert tools[-1][1] - tool[1] > 0.015  # and the tool followed it
+
+
+def test_telemetry_reaches_every_client_at_30_hz_even_with_a_stalled_one(system):
+    # a client that completes the handshake and then never reads, with a tiny receive buffer
+    stalled = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.connect(("127.0.0.1", system.http_port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    stalled.sendall((f"GET /ws/telemetry?name=stalled HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+                     f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    try:
+        def stalled_info():
+            mine = [c for c in system.status()["clients"] if c["name"] == "stalled"]
+            return mine[0] if mine else None
+
+        # first the stalled client really is stuck: its queue full, its oldest frames dropped
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            info = stalled_info()
+            if info and info["dropped"] > 0:
+                break
+            time.sleep(0.25)
+        assert info and info["dropped"] > 0 and info["queued"] <= 8, info
+        url = system.url.replace("http", "ws") + "/ws/telemetry"
+
+        async def two():
+            return await asyncio.gather(_frames(url, 3.0, "a"), _frames(url, 3.0, "b"))
+
+        for got in asyncio.run(two()):  # meanwhile every other client gets the full rate
+            assert len(got) / 3.0 >= 30.0
+            t = [s["t"] for f in got for s in f["samples"]]
+            assert len(t) / 3.0 >= 30.0 and all(b > a for a, b in zip(t, t[1:]))  # source times, in order
+            for f in got:
+                assert {"t_s", "samples", "target"} <= set(f)
+        later = stalled_info()
+        assert later["dropped"] > info["dropped"] + 50 and later["queued"] <= 8
+    finally:
+        stalled.close()
+
+
+def test_estop_latches_and_stops_the_thrusters(system):
+    # from any state in which the law drives the thrusters (armed, or its breach behaviour)
+    st = system.status()
+    if st["controller_state"] not in ("armed", "breach-safe"):
+        system.armed_and_tracking()
+    r = system.post("/api/ops", {"op": "estop", "by": "test"}).json()
+    assert r["accepted"] is True and "e-stop latched" in r["text"]
+    st = system.wait(lambda s: s["controller_state"] == "estop", 5.0)
+    assert not st["armed"] and any(a["kind"] == "estop" for a in st["alarms"])
+    time.sleep(1.0)
+    last = frames(system, 0.5)[-1]
+    assert max(abs(u) for u in last["u"]) < 0.5  # thrusters spun down
+    assert all(not any(s["tau"]) for s in last["samples"])
+    r = system.post("/api/ops", {"op": "arm", "by": "test"}).json()
+    assert r["accepted"] is False and "reset" in r["text"]  # latched until reset
+    assert system.status()["controller_state"] == "estop"
+    r = system.post("/api/ops", {"op": "reset", "by": "test"}).json()
+    assert r["accepted"] is True
+    system.wait(lambda s: s["controller_state"] == "disarmed", 5.0)
