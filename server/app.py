@@ -283,6 +283,12 @@ def create_app(console: ConsoleBus, *, recordings_dir: Path | None = None, viser
 
     # -- references ----------------------------------------------------------------------------------
 
+    @app.get("/api/reference", summary="The reference in force and its sampled path")
+    def get_reference() -> dict:
+        ref = console.reference
+        t, pts = sample_path(ref.path, 240)
+        return {"reference": msgspec.to_builtins(ref), "t_s": t.tolist(), "points_m": pts.tolist()}
+
     @app.post("/api/reference/preview", response_model=PreviewAnswer,
               summary="Sample a trajectory and check it before sending it")
     def post_preview(body: ReferenceBody) -> dict:

@@ -29,7 +29,8 @@ class ConsoleSystem:
 
     def __init__(self, workdir: Path, scenario: str = "tank", duration_s: float = 900.0,
                  viser: bool = True, record: bool = True, arm: bool = True, plant: bool = True,
-                 extra_server_args: tuple[str, ...] = ()):
+                 extra_server_args: tuple[str, ...] = (), command_timeout_periods: float = 30.0,
+                 lockstep: bool = True):
         self.workdir = Path(workdir)
         self.scenario = scenario
         self.duration_s = duration_s
@@ -38,6 +39,13 @@ class ConsoleSystem:
         self.arm = arm
         self.with_plant = plant
         self.extra = extra_server_args
+        # the plant's watchdog, in control periods: the default 3 ms trips on a loaded 2-core
+        # machine (a browser, the server, the plant and the controller share it), and every trip
+        # zeroes the thrust; the tests watch the console, not the watchdog (tests/integration does)
+        self.command_timeout = command_timeout_periods
+        # lockstep by default: the plant steps when the command for its sample is in hand, so a
+        # starved CPU slows the run down instead of degrading the control (the machine is shared)
+        self.lockstep = lockstep
         self.bus_port = free_port()
         self.http_port = free_port()
         self.url = f"http://127.0.0.1:{self.http_port}"
@@ -85,7 +93,8 @@ class ConsoleSystem:
 
     def start_plant(self) -> None:
         self._spawn("plant", [str(UVMS), "sim", "--scenario", self.scenario, "--duration",
-                              str(self.duration_s), *self._bus()])
+                              str(self.duration_s), "--command-timeout", str(self.command_timeout),
+                              *(["--lockstep"] if self.lockstep else []), *self._bus()])
         self.wait(lambda s: s["links"]["plant_alive"] and s["links"]["telemetry_fresh"], 60.0,
                   "plant alive and telemetry flowing")
 

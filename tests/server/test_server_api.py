@@ -191,3 +191,13 @@ def test_estop_latches_and_stops_the_thrusters(system):
     r = system.post("/api/ops", {"op": "reset", "by": "test"}).json()
     assert r["accepted"] is True
     system.wait(lambda s: s["controller_state"] == "disarmed", 5.0)
+
+
+def test_the_web_client_and_its_vendored_library_are_served(system):
+    page = system.get("/").text
+    assert "uvms console" in page and "vendor/uPlot.iife.min.js" in page and "console.js" in page
+    for path in ("/console.js", "/console.css", "/vendor/uPlot.iife.min.js", "/vendor/uPlot.min.css"):
+        r = system.get(path)
+        assert r.status_code == 200 and len(r.content) > 500, path
+    ref = system.get("/api/reference").json()
+    assert ref["reference"]["path"]["type"] in ("sine", "line", "waypoints") and len(ref["points_m"]) == 240
