@@ -370,6 +370,70 @@ def _add_bus_processes(sub: Any) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# uvms rig / standin-rig: the ROS 2 rig adapter and a simulator standing in for the rig
+# --------------------------------------------------------------------------------------------
+
+
+def _cmd_rig(args: argparse.Namespace) -> int:
+    from uvms.server.rig_node import run_rig
+
+    return run_rig(args.config, _bus_cfg(args), command_timeout_s=args.command_timeout,
+                   input_timeout_s=args.input_timeout, duration_s=args.duration, robot_flag=args.robot)
+
+
+def _add_rig(sub: Any) -> None:
+    from uvms.bus.session import add_bus_arguments
+
+    p = sub.add_parser("rig", help="the ROS 2 rig adapter: the rig's topics (via zenoh-bridge-ros2dds) <-> our bus",
+                       description="Bridge a ROS 2 rig to the bus (docs/rig.md): its odometry, joint states and "
+                                   "force become our state, our command its body wrench (or thruster) and joint "
+                                   "effort topics; zero efforts when commands stop.")
+    p.add_argument("--config", required=True, metavar="RIG.TOML", help="the rig configuration (docs/rig.md)")
+    p.add_argument("--command-timeout", type=_positive_float, default=0.05, metavar="S",
+                   help="watchdog: zero efforts to the rig when no command arrived for this long (default 0.05 s)")
+    p.add_argument("--input-timeout", type=_positive_float, default=None, metavar="S",
+                   help="publish no state while the joint states or the force are older than this "
+                        "(default: 2 x the command timeout, at least 0.1 s)")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after this long (default: run until Ctrl-C)")
+    add_bus_arguments(p)
+    p.set_defaults(handler=_cmd_rig, robot=None)
+
+
+def _cmd_standin_rig(args: argparse.Namespace) -> int:
+    from uvms.server.rig import RigConfigError, load_rig_config
+    from uvms.standin_rig import run_standin
+
+    try:
+        cfg = load_rig_config(args.config)
+    except RigConfigError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    return run_standin(cfg, _scenario_with_sets(args), _bus_cfg(args), truth=not args.no_truth,
+                       hold_s=args.hold, log_path=args.log, answer_wait_s=args.answer_wait or 0.0)
+
+
+def _add_standin_rig(sub: Any) -> None:
+    from uvms.bus.session import add_bus_arguments
+
+    p = sub.add_parser("standin-rig", help="a simulated rig behind the ROS 2 topics of a rig configuration",
+                       description="The scenario's plant behind exactly the rig's ROS 2 topics (raw Zenoh keys, "
+                                   "CDR), in real time: a stand-in for testing `uvms rig` (docs/rig.md).")
+    p.add_argument("--config", required=True, metavar="RIG.TOML", help="the rig configuration (docs/rig.md)")
+    p.add_argument("--scenario", default="tank", metavar="FILE|NAME", help="the plant's scenario (default: tank)")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="override duration_s")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key (repeatable)")
+    p.add_argument("--hold", type=_positive_float, default=10.0, metavar="S",
+                   help="hold the plant in place until the first non-zero command, at most this long (default 10 s)")
+    p.add_argument("--answer-wait", type=_positive_float, default=None, metavar="S",
+                   help="before stepping, wait up to S for the command answering the sample (default: "
+                        "never, pure real time)")
+    p.add_argument("--log", metavar="FILE", help="write every sample as CSV (true force, applied effort, ...)")
+    p.add_argument("--no-truth", action="store_true", help="do not publish our Truth topic")
+    add_bus_arguments(p)
+    p.set_defaults(handler=_cmd_standin_rig, robot=None)
+
+
+# --------------------------------------------------------------------------------------------
 # The parser
 # --------------------------------------------------------------------------------------------
 
@@ -381,6 +445,8 @@ COMMANDS: dict[str, Register] = {
     "report": _add_report,
     "bench": _add_bench,
     "bus": _add_bus_processes,
+    "rig": _add_rig,
+    "standin-rig": _add_standin_rig,
 }
 """Subcommand name -> the function that registers it. Add ``run``, ``design``, ``report``, ``up`` here."""
 

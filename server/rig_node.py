@@ -1,0 +1,585 @@
+"""The rig adapter on the bus (``uvms rig --config rig.toml``): the Zenoh edge of ``server.rig``.
+
+A real rig runs ROS 2 behind zenoh-bridge-ros2dds: the ROS topic ``/a/b`` is the Zenoh key
+``a/b``, its payload CDR with the 4-byte encapsulation header (docs/rig.md). This process is one
+:class:`~uvms.bus.session.BusNode` (our keys ``uvms/@v1/<robot>/...``) whose *same* Zenoh
+session also subscribes to the rig's raw sensor keys and publishes raw CDR on its command keys.
+
+**Pacing.** The adapter has no clock of its own: the rig's **odometry** drives it. Each valid
+odometry message publishes one ``State`` at once, built from that odometry and the latest joint
+state and force; so the control rate is the odometry rate. A
+rig should publish its joint state and force *before* the odometry of the same cycle (the
+stand-in rig does), otherwise the State carries the previous cycle's joints and force. ``step``
+counts the States from 0; ``t_s`` is the odometry's ``header.stamp`` relative to the stamp of
+the first State (integer arithmetic on sec / nanosec, so epoch stamps lose nothing). An odometry
+whose stamp does not advance is refused (the controller's envelopes need a monotonic time). No
+State is published until a joint state and a force have arrived, nor while either is older than
+``input_timeout_s`` (the controller's own stale-state watchdog then stops commanding).
+
+**Commands.** Each ``Command`` goes straight out: ``tau[:6]`` as the body wrench
+(geometry_msgs/Wrench, rig body axes) or as per-thruster commands (Float64MultiArray, through
+the configured allocation), ``tau[6:]`` as the joint efforts. A command that is not armed, or
+whose mode is not "tracking" / "breach-safe", a command of the wrong length, or one the
+conversions refuse (NaN can never reach the rig), sends zero efforts.
+
+**Watchdog.** When no command has arrived for ``command_timeout_s`` (default 0.05 s) the
+adapter sends zero efforts once per control period for as long as that lasts, so the rig is safe
+even without a watchdog of its own, and says so in an ``Event`` (kind "watchdog"); another when
+commands resume. The zeros go out after each odometry arrival (the rig's own clock); when the
+odometry has stopped too, every 1.5 periods (the period measured from the odometry stamps; 10 ms
+before any).
+
+**Threads.** Zenoh's receive threads only hand what arrives to one worker thread, in arrival
+order; the worker decodes, converts, publishes and runs the watchdog. Nothing is published from
+a receive thread (a publication that waits for a congested link there stops its own link from
+being read; two processes doing that to each other stall both). The hand-over costs one thread
+wake-up per message (tens of microseconds; docs/rig.md section 7 has the measured figures).
+
+**Bad messages.** A rig payload that does not decode, or decodes into something unusable (a
+missing joint, a NaN, a degenerate quaternion, a stamp that goes back), is dropped and counted
+per topic; the 1st, 10th, 100th, 1000th ... of a topic are reported as ``Event(kind=
+"bad-message")``. Nothing raises into Zenoh's threads. Bad messages on our own keys are counted
+the same way (by the BusNode).
+
+Liveliness: role "rig"; the controller's appearance and loss are reported as events.
+
+Imports: ``uvms.bus``, ``server.rig`` (numpy, rosbags, pydantic) and zenoh itself for the raw
+session's handler and QoS options; never the plant or the controller.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from uvms.bus.messages import Command, Event, State, tup
+from uvms.bus.session import BusConfig, BusNode
+
+from .rig import (
+    RigCodec,
+    RigConfig,
+    RigConfigError,
+    RigMessageError,
+    body_wrench_to_ros,
+    joint_efforts_to_ros,
+    joint_state_to_arrays,
+    load_rig_config,
+    odometry_to_vehicle,
+    thrust_allocation,
+    typestore_for,
+    wrench_to_normal_force,
+)
+
+__all__ = ["DEFAULT_COMMAND_TIMEOUT_S", "RigNode", "RigNodeStats", "run_rig", "percentiles_us"]
+
+#: Watchdog default: zero efforts after this long without a command, s.
+DEFAULT_COMMAND_TIMEOUT_S = 0.05
+#: The watchdog's period before the odometry has given one, s.
+_DEFAULT_PERIOD_S = 0.01
+_LATENCY_SAMPLES = 200_000
+#: The worker's inbox: at most this many messages waiting (the oldest go first, counted).
+_INBOX = 10_000
+
+
+def _reported(n: int) -> bool:
+    """The 1st, 10th, 100th, 1000th and every 10000th of a kind are reported."""
+    return n in (1, 10, 100, 1000) or n % 10000 == 0
+
+
+def percentiles_us(samples: Any) -> dict[str, float] | None:
+    """p50 / p99 / max of a list of durations in seconds, as microseconds (None when empty)."""
+    a = np.asarray(list(samples), dtype=float)
+    if a.size == 0:
+        return None
+    return {"n": int(a.size), "p50": float(np.percentile(a, 50) * 1e6),
+            "p99": float(np.percentile(a, 99) * 1e6), "max": float(a.max() * 1e6)}
+
+
+@dataclasses.dataclass
+class RigNodeStats:
+    """What the adapter counted (printed as JSON when ``uvms rig`` stops)."""
+
+    odometry: int = 0          #: valid odometry messages received
+    states: int = 0            #: States published
+    withheld: int = 0          #: odometry messages that published no State (inputs missing or stale)
+    commands: int = 0          #: Commands received from our bus
+    rig_commands: int = 0      #: command sets (vehicle + joints) sent to the rig, zeros included
+    zero_commands: int = 0     #: of which zero efforts (not armed / disarmed / estop / bad)
+    watchdog_zero: int = 0     #: zero efforts sent by the watchdog
+    watchdog_trips: int = 0
+    bad: collections.Counter = dataclasses.field(default_factory=collections.Counter)  #: per rig topic
+    bus_bad: collections.Counter = dataclasses.field(default_factory=collections.Counter)  #: per bus topic
+    events: list = dataclasses.field(default_factory=list)
+    #: odometry in -> State out (decode, convert, encode, put), s
+    state_s: collections.deque = dataclasses.field(default_factory=lambda: collections.deque(maxlen=_LATENCY_SAMPLES))
+    #: Command in -> rig commands out (convert, allocate, encode, put), s
+    command_s: collections.deque = dataclasses.field(default_factory=lambda: collections.deque(maxlen=_LATENCY_SAMPLES))
+    #: odometry in -> the rig command answering it out: the loop as the rig sees it, s
+    loop_s: collections.deque = dataclasses.field(default_factory=lambda: collections.deque(maxlen=_LATENCY_SAMPLES))
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "odometry": self.odometry, "states": self.states, "withheld": self.withheld,
+            "commands": self.commands, "rig_commands": self.rig_commands,
+            "zero_commands": self.zero_commands, "watchdog_zero": self.watchdog_zero,
+            "watchdog_trips": self.watchdog_trips, "bad": dict(self.bad), "bus_bad": dict(self.bus_bad),
+            "latency_us": {"odometry_to_state": percentiles_us(self.state_s),
+                           "command_to_rig": percentiles_us(self.command_s),
+                           "odometry_to_rig_command": percentiles_us(self.loop_s)},
+        }
+
+
+def _zero_thrusters(cfg: RigConfig) -> Any:
+    """A Float64MultiArray of N literal zeros (layout dim "thrusters", as thrust_allocation's)."""
+    assert cfg.thrusters is not None
+    types = typestore_for(cfg.distro).types
+    n = cfg.thrusters.n_thrusters
+    dim = types["std_msgs/msg/MultiArrayDimension"](label="thrusters", size=n, stride=n)
+    layout = types["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0)
+    return types["std_msgs/msg/Float64MultiArray"](layout=layout, data=np.zeros(n, dtype=np.float64))
+
+
+class RigNode:
+    """One adapter process: our bus on one side, the rig's raw ROS 2 keys on the other, through
+    one Zenoh session.
+
+    Zenoh's receive threads only hand what arrives (raw rig payloads, decoded Commands) to one
+    worker thread, in arrival order; the worker decodes, converts and publishes. Nothing blocks
+    or publishes on a receive thread: a publication that waits there (congestion control BLOCK)
+    stops that link from being read, and two processes doing so to each other stall both links.
+    The worker also runs the watchdog once :meth:`start` has been called. :meth:`close` sends
+    the rig zero efforts, undeclares everything (raw keys first) and closes the session."""
+
+    def __init__(self, cfg: RigConfig, bus: BusConfig, *,
+                 command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
+                 input_timeout_s: float | None = None,
+                 clock: Callable[[], float] = time.monotonic):
+        if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
+            raise ValueError(f"command_timeout_s: must be a finite time > 0 s, got {command_timeout_s!r}")
+        self.cfg = cfg
+        self.codec = RigCodec(cfg)
+        self.n_joints = cfg.n_joints
+        self.command_timeout_s = float(command_timeout_s)
+        self.input_timeout_s = float(input_timeout_s) if input_timeout_s is not None else max(0.1, 2 * command_timeout_s)
+        self.stats = RigNodeStats()
+        self._clock = clock
+        self._stop = threading.Event()
+        self._inbox: collections.deque = collections.deque(maxlen=_INBOX)
+        self._inbox_cv = threading.Condition()
+        self._lock = threading.Lock()  # the counters touched from Zenoh's threads too
+        # the worker's own state (only the worker thread touches it)
+        self._joints: tuple[np.ndarray, np.ndarray, float] | None = None
+        self._force: tuple[float, float] | None = None
+        self._cells: list[float | None] = [None] * 4
+        self._cells_wall: list[float] = [0.0] * 4
+        self._stamp0: tuple[int, int] | None = None     # (sec, nanosec) of the first State
+        self._last_stamp: tuple[int, int] | None = None  # of the last valid odometry
+        self._periods: collections.deque = collections.deque(maxlen=64)
+        self._step = 0
+        self._t_s = 0.0
+        self._waiting: str | None = None    # why States are withheld (reported once)
+        self._pending: collections.OrderedDict[int, float] = collections.OrderedDict()  # State seq -> odometry arrival
+        self._watching = False              # the watchdog runs from start()
+        self._last_cmd_wall = clock()
+        self._tripped = False
+        self._last_zero_wall = 0.0
+        self._zero_payloads = self._encode(None)
+        self._raw: list[Any] = []
+        self._warm_up()
+
+        self.node = BusNode(dataclasses.replace(bus, robot=cfg.robot), on_bad=self._on_bus_bad)
+        n = self.node
+        try:
+            self.pub_state = n.publisher("state", express=True)
+            self.pub_events = n.publisher("events")
+            s = n.session
+            self._rig_pubs = {
+                key: self._keep(s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                                    priority=zenoh.Priority.REAL_TIME, express=True))
+                for key in self.codec.outputs}
+            for key, route in self.codec.inputs.items():
+                self._keep(s.declare_subscriber(
+                    key, zenoh.handlers.Callback(self._receiver(route), indirect=False)))
+            n.subscribe("command", self._on_command)
+            n.declare_alive("rig")
+            n.watch_alive("controller", self._on_alive)
+        except BaseException:
+            self.close()
+            raise
+        self._worker = threading.Thread(target=self._work, name="rig-adapter", daemon=True)
+        self._worker.start()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+
+    def _keep(self, obj: Any) -> Any:
+        self._raw.append(obj)
+        return obj
+
+    def _warm_up(self) -> None:
+        """Encode and decode one message of every type once: rosbags builds its (de)serialisers
+        on first use, which would otherwise stall the first samples of the loop."""
+        cfg, codec = self.cfg, self.codec
+        from .rig import arrays_to_joint_state, force_to_loadcells, normal_force_to_wrench, vehicle_to_odometry
+
+        n = self.n_joints
+        samples = {cfg.topics.odometry: vehicle_to_odometry(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6), cfg),
+                   cfg.topics.joint_states: arrays_to_joint_state(np.zeros(n), np.zeros(n), cfg)}
+        if cfg.topics.wrench is not None:
+            samples[cfg.topics.wrench] = normal_force_to_wrench(1.0, cfg)
+        else:
+            samples[cfg.topics.loadcells[0]] = force_to_loadcells(1.0, cfg)[0]
+        for topic, msg in samples.items():
+            codec.decode(topic[1:], codec.encode(msg))
+        for key, data in self._encode(np.ones(6 + n)):
+            codec.decode(key, data)
+
+    def start(self) -> None:
+        """Arm the command watchdog (zero efforts while no command arrives); the timeout counts
+        from here."""
+        with self._inbox_cv:
+            self._last_cmd_wall = self._clock()
+            self._watching = True
+            self._inbox_cv.notify()
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._inbox_cv:
+            self._inbox_cv.notify()
+
+    def close(self) -> None:
+        """Stop the worker, send the rig zero efforts one last time, undeclare the raw keys and
+        close the bus session (idempotent)."""
+        self.stop()
+        worker = getattr(self, "_worker", None)
+        if worker is not None and worker.is_alive():
+            worker.join(timeout=2.0)
+        node = getattr(self, "node", None)
+        if node is not None and not node.closed and getattr(self, "_rig_pubs", None):
+            try:  # leave the rig with zero efforts: we are going away
+                self._put(self._zero_payloads)
+            except Exception:
+                pass
+        while self._raw:
+            obj = self._raw.pop()
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
+        if node is not None:
+            node.close()
+
+    # -- events and bad messages --------------------------------------------------------------
+
+    def event(self, kind: str, severity: str, text: str) -> None:
+        self.stats.events.append((kind, severity, text))
+        try:
+            self.pub_events.put(Event(robot=self.node.robot, t_s=self._t_s, seq=self.pub_events.next_seq(),
+                                      kind=kind, severity=severity, text=text, source="rig"))
+        except Exception:  # an event must never stop the adapter
+            pass
+
+    def _bad(self, topic: str, reason: str) -> None:
+        """A rig message dropped: count it, report the 1st, 10th, 100th... (worker thread)"""
+        self.stats.bad[topic] += 1
+        n = self.stats.bad[topic]
+        if _reported(n):
+            self.event("bad-message", "warning", f"{topic}: dropped {n} unusable rig message(s); last: {reason}")
+
+    def _on_bus_bad(self, topic: str, reason: str) -> None:
+        with self._lock:
+            self.stats.bus_bad[topic] += 1
+            n = self.stats.bus_bad[topic]
+        if _reported(n):
+            self._hand_over(("event", "bad-message", "warning",
+                             f"{topic}: dropped {n} malformed message(s); last: {reason}"))
+
+    def _on_alive(self, role: str, alive: bool) -> None:
+        self._hand_over(("event", "liveliness", "info" if alive else "alarm",
+                         f"{role} {'appeared' if alive else 'lost'}"))
+
+    # -- Zenoh's threads: hand over, never block ------------------------------------------------
+
+    def _hand_over(self, item: tuple) -> None:
+        with self._inbox_cv:
+            if len(self._inbox) == self._inbox.maxlen:
+                self.stats.bad["(adapter inbox overflow)"] += 1
+            self._inbox.append(item)
+            self._inbox_cv.notify()
+
+    def _receiver(self, route: Any) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            t_in = time.perf_counter()
+            try:
+                data = sample.payload.to_bytes() if sample.kind == zenoh.SampleKind.PUT else None
+            except Exception:  # pragma: no cover
+                data = None
+            self._hand_over(("rig", route, data, t_in))
+
+        return on_sample
+
+    def _on_command(self, cmd: Command) -> None:
+        self._hand_over(("command", cmd, time.perf_counter()))
+
+    # -- the worker -----------------------------------------------------------------------------
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            with self._inbox_cv:
+                if not self._inbox:
+                    self._inbox_cv.wait(self._backup_period())
+                items = list(self._inbox)
+                self._inbox.clear()
+            odometry = False
+            for item in items:
+                try:
+                    kind = item[0]
+                    if kind == "rig":
+                        odometry |= self._on_rig(*item[1:])
+                    elif kind == "command":
+                        self._apply_command(*item[1:])
+                    else:
+                        self.event(*item[1:])
+                except Exception as e:  # never die: say it, go on
+                    self.event("error", "alarm", f"rig adapter: {type(e).__name__}: {e}")
+            if self._watching:
+                try:
+                    self._watchdog(self._clock(), backup=not odometry)
+                except Exception:  # the session is closing
+                    return
+
+    def _on_rig(self, route: Any, data: bytes | None, t_in: float) -> bool:
+        """One rig message; True if it was a valid odometry (a control period)."""
+        topic = route.topic
+        try:
+            if data is None:
+                raise RigMessageError(f"{topic}: delete sample (no payload)")
+            msg = self.codec.decode(route.key, data)
+            role = route.role
+            if role == "odometry":
+                self._on_odometry(msg, t_in)
+                return True
+            if role == "joint_states":
+                q, qd = joint_state_to_arrays(msg, self.cfg)
+                self._joints = (q, qd, self._clock())
+            elif role == "wrench":
+                self._force = (wrench_to_normal_force(msg, self.cfg), self._clock())
+            else:  # loadcell_<i>
+                self._on_cell(int(role.rsplit("_", 1)[1]), msg.data)
+        except RigMessageError as e:
+            self._bad(topic, str(e))
+        except Exception as e:  # whatever the payload made the conversion do
+            self._bad(topic, f"{type(e).__name__}: {e}")
+        return False
+
+    def _on_cell(self, i: int, value: Any) -> None:
+        v = float(value)
+        if not math.isfinite(v):
+            raise RigMessageError(f"loadcell {i}: non-finite value {v!r}")
+        self._cells[i] = v
+        self._cells_wall[i] = self._clock()
+        if all(c is not None for c in self._cells):
+            # the force is as old as its oldest cell
+            self._force = (float(sum(self._cells)), min(self._cells_wall))  # type: ignore[arg-type]
+
+    def _on_odometry(self, msg: Any, t_in: float) -> None:
+        stamp = (int(msg.header.stamp.sec), int(msg.header.stamp.nanosec))
+        p, q, nu = odometry_to_vehicle(msg, self.cfg)  # RigMessageError for NaN / bad quaternion
+        last = self._last_stamp
+        if last is not None and stamp <= last:
+            raise RigMessageError(
+                f"odometry: header stamp {stamp[0]}.{stamp[1]:09d} s does not advance "
+                f"(last {last[0]}.{last[1]:09d} s); the adapter needs increasing stamps")
+        if last is not None:
+            self._periods.append(((stamp[0] - last[0]) * 1_000_000_000 + stamp[1] - last[1]) * 1e-9)
+        self._last_stamp = stamp
+        self.stats.odometry += 1
+        now = self._clock()
+        why = None
+        if self._joints is None or self._force is None:
+            why = "waiting for " + " and ".join(
+                name for name, v in (("joint states", self._joints), ("force", self._force)) if v is None)
+        elif now - self._joints[2] > self.input_timeout_s:
+            why = f"joint states stale (last {1e3 * (now - self._joints[2]):.0f} ms ago)"
+        elif now - self._force[1] > self.input_timeout_s:
+            why = f"force stale (last {1e3 * (now - self._force[1]):.0f} ms ago)"
+        if why is not None:
+            self.stats.withheld += 1
+            reason = why.split(" (")[0]
+            if self._waiting != reason:
+                self._waiting = reason
+                self.event("rig", "warning", f"no state published: {why} (the odometry is arriving; a State "
+                           f"needs joint states and force younger than {self.input_timeout_s * 1e3:.0f} ms)")
+            return
+        if self._waiting is not None and self._stamp0 is not None:
+            self.event("rig", "info", "state published again")
+        self._waiting = None
+        if self._stamp0 is None:
+            self._stamp0 = stamp
+        s0 = self._stamp0
+        t_s = ((stamp[0] - s0[0]) * 1_000_000_000 + stamp[1] - s0[1]) * 1e-9
+        self._t_s = t_s
+        step = self._step
+        self._step += 1
+        qj, qdj, _ = self._joints
+        cells = tuple(self._cells) if self.cfg.topics.loadcells is not None else None
+        seq = self.pub_state.next_seq()
+        state = State(robot=self.node.robot, t_s=t_s, seq=seq, step=step,
+                      p_world_vehicle_m=tup(p), q_world_vehicle=tup(q), nu_body=tup(nu),
+                      q_joints_rad=tup(qj), qd_joints_radps=tup(qdj), f_meas_N=self._force[0], f_cells_N=cells)
+        self._pending[seq] = t_in
+        while len(self._pending) > 256:
+            self._pending.popitem(last=False)
+        self.pub_state.put(state)
+        self.stats.states += 1
+        self.stats.state_s.append(time.perf_counter() - t_in)
+
+    # -- us -> rig ----------------------------------------------------------------------------
+
+    def _encode(self, tau: np.ndarray | None) -> list[tuple[str, bytes]]:
+        """The rig payloads of an effort (None: zero efforts), in publication order: vehicle
+        command first, joint efforts last. Raises RigMessageError for a NaN or a wrong shape."""
+        cfg, codec, t = self.cfg, self.codec, self.cfg.topics
+        out: list[tuple[str, bytes]] = []
+        n = self.n_joints
+        if tau is None:
+            body = np.zeros(6)
+            joints = np.zeros(n)
+        else:
+            if tau.shape != (6 + n,):
+                raise RigMessageError(f"command: tau has {tau.size} values, this rig takes 6 + {n} = {6 + n}")
+            body, joints = tau[:6], tau[6:]
+        if t.body_wrench is not None:
+            out.append((t.body_wrench[1:], codec.encode(body_wrench_to_ros(body, cfg))))
+        else:
+            assert t.thrusters is not None and cfg.thrusters is not None
+            # zero efforts are literal zeros, whatever the limits (no allocation, no clipping)
+            msg = _zero_thrusters(cfg) if tau is None else thrust_allocation(body, cfg)
+            out.append((t.thrusters[1:], codec.encode(msg)))
+        out.append((t.joint_efforts[1:], codec.encode(joint_efforts_to_ros(joints, cfg))))
+        return out
+
+    def _put(self, payloads: list[tuple[str, bytes]]) -> None:
+        for key, data in payloads:
+            self._rig_pubs[key].put(data)
+        self.stats.rig_commands += 1
+
+    def _apply_command(self, cmd: Command, t_in: float) -> None:
+        usable = cmd.armed and cmd.mode in ("tracking", "breach-safe")
+        payloads = self._zero_payloads
+        problem = None
+        if usable:
+            try:
+                payloads = self._encode(np.asarray(cmd.tau, dtype=float))
+            except RigMessageError as e:
+                problem = str(e)
+        self._last_cmd_wall = self._clock()
+        resumed = self._tripped
+        self._tripped = False
+        self._put(payloads)
+        self.stats.commands += 1
+        if payloads is self._zero_payloads:
+            self.stats.zero_commands += 1
+        t_out = time.perf_counter()
+        self.stats.command_s.append(t_out - t_in)
+        t_odo = self._pending.pop(cmd.state_seq, None)
+        if t_odo is not None:
+            self.stats.loop_s.append(t_out - t_odo)
+        if problem is not None:
+            with self._lock:
+                self.stats.bus_bad["command"] += 1
+                n = self.stats.bus_bad["command"]
+            if _reported(n):
+                self.event("bad-message", "warning", f"command: {problem}; zero efforts sent")
+        if resumed:
+            self.event("watchdog", "info", f"commands resumed at t = {self._t_s:.3f} s")
+
+    # -- the watchdog ---------------------------------------------------------------------------
+
+    def period_s(self) -> float:
+        """The control period: the median odometry stamp interval (10 ms before any)."""
+        periods = list(self._periods)
+        return float(np.median(periods)) if periods else _DEFAULT_PERIOD_S
+
+    def _backup_period(self) -> float:
+        return min(max(1.5 * self.period_s(), 5e-4), self.command_timeout_s)
+
+    def _watchdog(self, now: float, *, backup: bool) -> None:
+        """Zero efforts when no command arrived for the timeout: after each odometry (once per
+        control period, on the rig's own clock) or, when no odometry came for 1.5 periods, at
+        that backup rate (a rig whose odometry stopped still gets its zeros)."""
+        age = now - self._last_cmd_wall
+        if age <= self.command_timeout_s:
+            return
+        if backup and now - self._last_zero_wall < 0.9 * self._backup_period():
+            return  # woken early by something that was not an odometry
+        tripped_now = not self._tripped
+        if tripped_now:
+            self._tripped = True
+            self.stats.watchdog_trips += 1
+        self._put(self._zero_payloads)
+        self._last_zero_wall = now
+        self.stats.watchdog_zero += 1
+        if tripped_now:
+            self.event("watchdog", "alarm",
+                       f"no command for {age * 1e3:.0f} ms (timeout {self.command_timeout_s * 1e3:.0f} ms) "
+                       f"at t = {self._t_s:.3f} s: zero efforts to the rig every period until commands resume")
+
+
+# ----------------------------------------------------------------------------------------------
+# the process: `uvms rig`
+
+
+def run_rig(config_path: str, bus: BusConfig, *, command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
+            input_timeout_s: float | None = None, duration_s: float | None = None,
+            robot_flag: str | None = None, stream=sys.stdout) -> int:
+    """``uvms rig``: run the adapter until SIGINT / SIGTERM (or ``duration_s``); print what it
+    counted as one JSON line (``rig: {...}``). Returns the exit status (2: a bad configuration)."""
+    try:
+        cfg = load_rig_config(config_path)
+    except RigConfigError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    if robot_flag is not None and robot_flag != cfg.robot:
+        print(f"--robot {robot_flag!r} disagrees with {config_path}: robot = {cfg.robot!r} "
+              "(the configuration names the robot; leave --robot out)", file=sys.stderr)
+        return 2
+    done = threading.Event()
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        done.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
+            pass
+    try:
+        node = RigNode(cfg, bus, command_timeout_s=command_timeout_s, input_timeout_s=input_timeout_s)
+    except ValueError as exc:
+        print(f"uvms rig: {exc}", file=sys.stderr)
+        return 2
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        node.start()
+        ins = ", ".join(r.topic for r in node.codec.inputs.values())
+        outs = ", ".join(r.topic for r in node.codec.outputs.values())
+        print(f"uvms rig: robot {cfg.robot} on {', '.join(node.node.listen_endpoints) or '-'}; "
+              f"rig in: {ins}; rig out: {outs}; command timeout {command_timeout_s * 1e3:.0f} ms",
+              file=stream, flush=True)
+        while not done.wait(0.1):
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+    finally:
+        node.close()
+        print("rig: " + json.dumps(node.stats.summary()), file=stream, flush=True)
+    return 0

@@ -1,0 +1,716 @@
+"""The ROS 2 rig adapter (`uvms rig`, server/rig_node.py) on a real Zenoh bus.
+
+In-process: the adapter's mapping, pacing, zero efforts, watchdog and bad messages against a
+fake rig (raw Zenoh keys with CDR payloads, as zenoh-bridge-ros2dds shows a ROS 2 rig).
+
+Real processes on loopback: the stand-in rig (`uvms standin-rig`: the tank scenario's plant
+behind exactly the rig's ROS 2 topics) + `uvms rig` + `uvms controller --arm`, the loop closed
+through the adapter only: the true force tracks f_d = 5 N, garbage on a rig topic is counted and
+reported while the loop keeps going, and a killed controller makes the adapter zero the rig.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from uvms.bus.messages import Command, State
+from uvms.bus.session import BusConfig, BusNode, free_port
+from uvms.server.rig import (
+    FLOAT64,
+    RigCodec,
+    arrays_to_joint_state,
+    body_wrench_to_ros,
+    force_to_loadcells,
+    load_rig_config,
+    loads_rig_config,
+    odometry_to_vehicle,
+    ros_to_body_wrench,
+    ros_to_joint_efforts,
+    thrusters_to_body_wrench,
+    typestore_for,
+    vehicle_to_odometry,
+)
+from uvms.server.rig_node import RigNode
+
+REPO = Path(__file__).resolve().parents[2]
+UVMS = Path(sys.executable).with_name("uvms")
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+STANDIN_CFG = REPO / "docs" / "rig.tank-standin.toml"
+ROBOT = "tank-rig"
+
+#: The rig loop runs the tank scenario at 500 Hz (2 ms): three Python processes exchanging CDR
+#: at the scenario's own 1 kHz need more than this 2-core machine can promise while other work
+#: runs (measured: most periods overran); the controller is designed for the same period.
+PERIOD_S = 0.002
+SETS = ["--set", f"timing.control_period_s={PERIOD_S}"]
+#: The tracking tests let the stand-in wait up to 20 ms for the answer to its sample before it
+#: steps (uvms/standin_rig.py, "answer wait"): the tank design tolerates only about two periods of
+#: control delay at its start, which a machine busy with other work can exceed; the figures it
+#: prints say how often that happened. The watchdog test runs in pure real time.
+WAIT = ["--answer-wait", "0.02"]
+F_D = 5.0
+#: the tank scenario's steady force envelope, as the controller reports it (Telemetry lo/hi):
+#: f - f_d in (-0.5, +0.375) N once rho_f has decayed (t > 5 s: within 1 %)
+STEADY_LO, STEADY_HI = -0.5, 0.375
+
+THRUSTER_CFG = """
+robot = "tank-rig"
+joint_names = ["j1", "j2", "j3", "j4"]
+[topics]
+odometry = "/rov/odom"
+joint_states = "/rov/joint_states"
+wrench = "/rov/wrist/wrench"
+thrusters = "/rov/thrusters/command"
+joint_efforts = "/rov/arm/commands"
+[frames]
+convention = "ros"
+panel_in_odom_xyz_m = [-7.0, 2.5, 1.25]
+panel_in_odom_rpy_rad = [0.0, 0.0, -2.6]
+[force]
+normal_axis = "z"
+normal_sign = -1
+[thrusters]
+# the tank preset's 4 thrusters (sim/thrusters.py tank_layout): aft pair, lateral, vertical
+allocation_matrix = [
+  [1.0, 1.0, 0.0, 0.0],
+  [0.0, 0.0, 1.0, 0.0],
+  [0.0, 0.0, 0.0, 1.0],
+  [0.0, 0.0, -0.03, 0.0],
+  [0.0, 0.0, 0.0, 0.0],
+  [-0.09, 0.09, 0.05, 0.0],
+]
+limit_min = [-25.0, -25.0, -25.0, -25.0]
+limit_max = [25.0, 25.0, 25.0, 25.0]
+"""
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+
+
+def bus(port: int, **kw) -> BusConfig:
+    return BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",), robot=ROBOT, **kw)
+
+
+class Collector:
+    """A test-side member of our bus and of the rig's raw keys, recording what passes."""
+
+    def __init__(self, port: int, cfg, topics=("truth", "events", "telemetry", "command", "state"),
+                 raw=()):
+        self.node = BusNode(bus(port))
+        self.cfg = cfg
+        self.codec = RigCodec(cfg)
+        self.got = {t: [] for t in topics}
+        self.raw = {k: [] for k in raw}  # rig key -> [(monotonic, decoded message)]
+        self.lock = threading.Lock()
+        self._subs = []
+        for t in topics:
+            self.node.subscribe(t, lambda m, t=t: self._add(t, m))
+        for k in raw:
+            self._subs.append(self.node.session.declare_subscriber(
+                k, zenoh.handlers.Callback(lambda s, k=k: self._add_raw(k, s), indirect=False)))
+
+    def _add(self, topic, msg):
+        with self.lock:
+            self.got[topic].append(msg)
+
+    def _add_raw(self, key, sample):
+        now = time.monotonic()
+        msg = self.codec.decode(key, sample.payload.to_bytes())
+        with self.lock:
+            self.raw[key].append((now, msg))
+
+    def n(self, topic):
+        with self.lock:
+            return len(self.got[topic])
+
+    def events(self, kind=None, source=None):
+        with self.lock:
+            return [e for e in self.got["events"] if (kind is None or e.kind == kind)
+                    and (source is None or e.source == source)]
+
+    def wait(self, pred, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self):
+        for s in self._subs:
+            s.undeclare()
+        self.node.close()
+
+
+def spawn(*args, port):
+    ep = f"tcp/127.0.0.1:{port}"
+    return subprocess.Popen([str(UVMS), *args, "--connect", ep, "--listen", "tcp/127.0.0.1:0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            start_new_session=True)
+
+
+def stop(*procs, sig=signal.SIGINT):
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(sig)
+    outs = []
+    for p in procs:
+        try:
+            outs.append(p.communicate(timeout=20))
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            outs.append(p.communicate())
+    return outs
+
+
+def summary(out: str, prefix: str) -> dict:
+    for line in out.splitlines():
+        if line.startswith(prefix + ": {"):
+            return json.loads(line[len(prefix) + 2:])
+    raise AssertionError(f"no '{prefix}: {{...}}' summary line in:\n{out}")
+
+
+def no_leftovers(*procs):
+    time.sleep(0.2)
+    for p in procs:
+        assert p.poll() is not None, f"process {p.args} still running"
+        left = subprocess.run(["pgrep", "-g", str(p.pid)], capture_output=True, text=True)
+        assert left.stdout.strip() == "", f"leftovers of {p.args[:2]}: {left.stdout}"
+
+
+class RigLoop:
+    """controller + adapter + stand-in rig, on a private rendezvous held by the test."""
+
+    def __init__(self, tmp_path: Path, cfg_path: Path, *, duration_s: float, standin_sets=(),
+                 controller_sets=(), raw=(), adapter_args=()):
+        self.port = free_port()
+        self.cfg = load_rig_config(cfg_path)
+        self.hub = BusNode(BusConfig.local(self.port, robot=ROBOT))
+        self.col = Collector(self.port, self.cfg, raw=raw)
+        self.log = tmp_path / "standin.csv"
+        self.ctrl = spawn("controller", "--scenario", "tank", "--robot", ROBOT, "--arm", *SETS,
+                          *controller_sets, port=self.port)
+        self.rig = spawn("rig", "--config", str(cfg_path), *adapter_args, port=self.port)
+        assert self.col.node.wait_for_peers(3, timeout_s=20), "controller and adapter did not join"
+        self.standin = spawn("standin-rig", "--config", str(cfg_path), "--scenario", "tank",
+                             "--duration", str(duration_s), "--log", str(self.log), *SETS,
+                             *standin_sets, port=self.port)
+        self.procs = (self.standin, self.rig, self.ctrl)
+        self.outs: dict[str, str] = {}
+
+    def finish(self, standin_timeout=120):
+        try:
+            self.standin.wait(timeout=standin_timeout)
+        except subprocess.TimeoutExpired:
+            pass
+        # let the adapter and the controller finish what is in flight (a busy machine lags)
+        last, t_quiet = -1, time.monotonic()
+        while time.monotonic() - t_quiet < 0.3 and time.monotonic() - t_quiet < 5.0:
+            n = self.col.n("command")
+            if n != last:
+                last, t_quiet = n, time.monotonic()
+            time.sleep(0.02)
+        (s_out, s_err), (r_out, r_err), (c_out, c_err) = stop(*self.procs)
+        self.outs = {"standin": s_out, "standin_err": s_err, "rig": r_out, "rig_err": r_err,
+                     "ctrl": c_out, "ctrl_err": c_err}
+        return self.outs
+
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.communicate()
+        self.col.close()
+        self.hub.close()
+
+    def standin_log(self):
+        return np.genfromtxt(self.log, delimiter=",", names=True)
+
+
+def force_tracking(truth, t_from: float):
+    t = np.array([m.t_s for m in truth])
+    f = np.array([m.f_true_N for m in truth])
+    m = t >= t_from
+    return t[m], f[m] - F_D
+
+
+# ----------------------------------------------------------------------------------------------
+# in-process: the adapter against a fake rig
+
+
+class FakeRig:
+    """Raw publishers of the rig's sensor keys and raw subscribers of its command keys."""
+
+    def __init__(self, port: int, cfg):
+        self.node = BusNode(bus(port))
+        self.cfg = cfg
+        self.codec = RigCodec(cfg)
+        s = self.node.session
+        self.pubs = {k: s.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
+                     for k in self.codec.inputs}
+        self.got = {k: [] for k in self.codec.outputs}
+        self.lock = threading.Lock()
+        self.subs = [s.declare_subscriber(k, zenoh.handlers.Callback(lambda smp, k=k: self._add(k, smp),
+                                                                     indirect=False))
+                     for k in self.codec.outputs]
+
+    def _add(self, key, sample):
+        msg = self.codec.decode(key, sample.payload.to_bytes())
+        with self.lock:
+            self.got[key].append((time.monotonic(), msg))
+
+    def put(self, topic: str, msg) -> None:
+        self.pubs[topic[1:]].put(self.codec.encode(msg))
+
+    def put_bytes(self, topic: str, data: bytes) -> None:
+        self.pubs[topic[1:]].put(data)
+
+    def wait_matched(self, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(getattr(p.matching_status, "matching", False) for p in self.pubs.values()):
+                return True
+            time.sleep(0.005)
+        return False
+
+    def commands(self, topic):
+        with self.lock:
+            return list(self.got[topic[1:]])
+
+    def close(self):
+        for x in (*self.subs, *self.pubs.values()):
+            x.undeclare()
+        self.node.close()
+
+
+@pytest.fixture
+def adapter_world():
+    """A rendezvous, an adapter (in this process), a fake rig and a bus observer."""
+    cfg = load_rig_config(STANDIN_CFG)
+    port = free_port()
+    hub = BusNode(BusConfig.local(port, robot=ROBOT))
+    node = RigNode(cfg, bus(port), command_timeout_s=0.05)
+    rig = FakeRig(port, cfg)
+    obs = BusNode(bus(port))
+    states, events = [], []
+    obs.subscribe("state", states.append)
+    obs.subscribe("events", events.append)
+    cmd = obs.publisher("command")
+    try:
+        assert rig.wait_matched() and cmd.wait_matching(5.0)
+        yield cfg, node, rig, cmd, states, events
+    finally:
+        node.close()
+        rig.close()
+        obs.close()
+        hub.close()
+
+
+EPOCH_S = 1_765_584_000  # 2025-12-13: real rigs stamp in Unix time
+
+
+def publish_sample(rig: FakeRig, cfg, k: int, *, p=(-0.45, 0.01, 0.1), f=4.0, period_ns=2_000_000):
+    """One rig cycle: joint state, 4 load cells, odometry (last), stamped EPOCH + k periods."""
+    sec, nsec = divmod(EPOCH_S * 1_000_000_000 + 123 + k * period_ns, 1_000_000_000)
+    js = arrays_to_joint_state(np.array([0.0, 1.3, -1.3, 0.1 * k]), np.full(4, 0.01), cfg)
+    js.header.stamp = type(js.header.stamp)(sec=sec, nanosec=nsec)
+    rig.put(cfg.topics.joint_states, js)
+    for topic, m in zip(cfg.topics.loadcells, force_to_loadcells(np.array([1.0, 0.5, 2.0, f - 3.5]), cfg)):
+        rig.put(topic, m)
+    yaw = 0.03
+    odo = vehicle_to_odometry(np.array(p), np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]),
+                              np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), cfg)
+    odo.header.stamp = type(odo.header.stamp)(sec=sec, nanosec=nsec)
+    rig.put(cfg.topics.odometry, odo)
+    return odo
+
+
+def float64(cfg, value: float):
+    """A std_msgs/msg/Float64 of any value (force_to_loadcells refuses non-finite ones)."""
+    return typestore_for(cfg.distro).types[FLOAT64](data=value)
+
+
+def wait_for(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.002)
+    return False
+
+
+def test_adapter_publishes_state_on_odometry_in_our_frames(adapter_world):
+    cfg, node, rig, _cmd, states, _events = adapter_world
+    # odometry before any joint state or force: no State (and no step used up)
+    odo = vehicle_to_odometry(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6), cfg, stamp_s=EPOCH_S - 1.0)
+    rig.put(cfg.topics.odometry, odo)
+    assert wait_for(lambda: node.stats.odometry == 1)
+    assert node.stats.withheld == 1 and not states
+    odos = [publish_sample(rig, cfg, k) for k in range(5)]
+    assert wait_for(lambda: len(states) == 5)
+    assert [s.step for s in states] == list(range(5))
+    # t_s: the stamp relative to the first State's, exact to the nanosecond (epoch stamps)
+    assert [s.t_s for s in states] == pytest.approx([0.0, 0.002, 0.004, 0.006, 0.008], abs=1e-12)
+    s = states[-1]
+    # our frames: the vehicle 0.45 m in front of the panel although the rig's ENU odometry puts
+    # it metres away from its own origin (the panel transform is not the identity)
+    pos = odos[-1].pose.pose.position
+    assert math.dist((pos.x, pos.y, pos.z), (0.0, 0.0, 0.0)) > 2.0
+    np.testing.assert_allclose(s.p_world_vehicle_m, [-0.45, 0.01, 0.1], atol=1e-12)
+    np.testing.assert_allclose(s.q_world_vehicle, [math.cos(0.015), 0, 0, math.sin(0.015)], atol=1e-12)
+    np.testing.assert_allclose(s.nu_body, [0.1, -0.2, 0.3, 0.01, -0.02, 0.03], atol=1e-12)
+    p, q, nu = odometry_to_vehicle(odos[-1], cfg)
+    assert s.p_world_vehicle_m == tuple(p) and s.nu_body == tuple(nu)
+    np.testing.assert_allclose(s.q_joints_rad, [0.0, 1.3, -1.3, 0.4])
+    assert s.f_meas_N == pytest.approx(4.0) and s.f_cells_N == pytest.approx((1.0, 0.5, 2.0, 0.5))
+    # a stamp that does not advance is refused and counted, not published
+    rig.put(cfg.topics.odometry, odos[-1])
+    assert wait_for(lambda: node.stats.bad.get(cfg.topics.odometry) == 1)
+    time.sleep(0.05)
+    assert len(states) == 5
+
+
+def test_adapter_converts_commands_and_sends_zero_when_not_armed(adapter_world):
+    cfg, node, rig, cmd, _states, _events = adapter_world
+    wrench_t, joints_t = cfg.topics.body_wrench, cfg.topics.joint_efforts
+    tau = (10.0, -3.0, 2.0, 0.0, 0.0, 1.5, 0.4, -0.3, 0.2, -0.1)
+
+    def send(mode, armed, tau=tau, seq=0):
+        n0 = len(rig.commands(joints_t))
+        cmd.put(Command(robot=ROBOT, t_s=0.0, seq=seq, tau=tau, state_seq=seq, step=seq, mode=mode, armed=armed))
+        assert wait_for(lambda: len(rig.commands(joints_t)) > n0)
+        return rig.commands(wrench_t)[-1][1], rig.commands(joints_t)[-1][1]
+
+    w, j = send("tracking", True)
+    # FLU on the rig: forward stays, starboard and down flip sign
+    assert (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z) == (10.0, 3.0, -2.0, 0.0, -0.0, -1.5)
+    np.testing.assert_array_equal(ros_to_body_wrench(w, cfg), tau[:6])
+    np.testing.assert_array_equal(ros_to_joint_efforts(j, cfg), tau[6:])
+    w, j = send("breach-safe", True, seq=1)  # the controller's own safe behaviour goes through
+    np.testing.assert_array_equal(ros_to_joint_efforts(j, cfg), tau[6:])
+    for i, (mode, armed) in enumerate((("tracking", False), ("disarmed", False), ("estop", False),
+                                       ("estop", True), ("disarmed", True))):
+        w, j = send(mode, armed, seq=2 + i)
+        assert not np.any(ros_to_body_wrench(w, cfg)) and not np.any(j.data), (mode, armed)
+    # a tau of the wrong length: zero efforts, counted as a bad command
+    w, j = send("tracking", True, tau=tau[:8], seq=9)
+    assert not np.any(ros_to_body_wrench(w, cfg)) and not np.any(j.data)
+    assert node.stats.bus_bad["command"] == 1
+    # NaN never reaches the rig: the bus decoder refuses it (counted, nothing sent) ...
+    nan_tau = (1.0, math.nan) + tau[2:]
+    n0 = len(rig.commands(joints_t))
+    cmd.put(Command(robot=ROBOT, t_s=0.0, tau=nan_tau, state_seq=0, step=0, mode="tracking", armed=True))
+    assert wait_for(lambda: node.stats.bus_bad["command"] == 2)
+    time.sleep(0.05)
+    assert len(rig.commands(joints_t)) == n0
+    # ... and should one get past it, the conversion refuses it: zero efforts instead
+    node._on_command(Command(robot=ROBOT, t_s=0.0, tau=nan_tau, state_seq=0, step=0, mode="tracking", armed=True))
+    assert wait_for(lambda: len(rig.commands(joints_t)) == n0 + 1)
+    w, j = rig.commands(wrench_t)[-1][1], rig.commands(joints_t)[-1][1]
+    assert not np.any(ros_to_body_wrench(w, cfg)) and not np.any(j.data)
+    assert node.stats.bus_bad["command"] == 3
+
+
+def test_adapter_watchdog_zeroes_the_rig_every_period_and_reports_it(adapter_world):
+    cfg, node, rig, cmd, _states, events = adapter_world
+    joints_t = cfg.topics.joint_efforts
+    running = threading.Event()
+    sent = []
+
+    def odometry():  # the rig's cycle at 2 ms (as well as this busy process manages), all along
+        k = 0
+        while not running.wait(0.002):
+            publish_sample(rig, cfg, k)
+            sent.append(time.monotonic())
+            k += 1
+
+    feeder = threading.Thread(target=odometry)
+    feeder.start()
+    try:
+        time.sleep(0.05)
+        node.start()
+        tau = (10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.4, 0.3, 0.2, 0.1)
+        for i in range(10):
+            cmd.put(Command(robot=ROBOT, t_s=0.0, seq=i, tau=tau, state_seq=0, step=0, mode="tracking", armed=True))
+            time.sleep(0.005)
+        assert wait_for(lambda: any(e.kind == "watchdog" and e.severity == "alarm" for e in events), 1.0)
+        time.sleep(0.3)
+    finally:
+        running.set()
+        feeder.join()
+    got = rig.commands(joints_t)
+    t_last = max(t for t, m in got if np.any(m.data))  # the last real command the rig got
+    after = [(t, m) for t, m in got if t > t_last]
+    zeros = [t for t, m in after if not np.any(m.data)]
+    assert after and len(zeros) == len(after), "only zero efforts after the commands stopped"
+    assert 0.04 < zeros[0] - t_last < 0.05 + 0.03, zeros[0] - t_last  # the 50 ms timeout, then a period
+    # once per period: one zero set per odometry arrival (the rig's clock), no more, no fewer
+    n_odo = sum(zeros[0] < t < zeros[-1] - 0.01 for t in sent)
+    n_zero = sum(zeros[0] < t < zeros[-1] - 0.01 for t in zeros)
+    assert n_odo > 40 and abs(n_zero - n_odo) <= 3, (n_zero, n_odo)
+    assert node.period_s() == pytest.approx(0.002, rel=1e-9)  # measured from the stamps
+    wd = [e for e in events if e.kind == "watchdog"][0]
+    assert wd.source == "rig" and "no command" in wd.text and "zero efforts" in wd.text
+    assert node.stats.watchdog_trips == 1
+    cmd.put(Command(robot=ROBOT, t_s=0.0, seq=99, tau=tau, state_seq=0, step=0, mode="tracking", armed=True))
+    assert wait_for(lambda: any(e.kind == "watchdog" and "resumed" in e.text for e in events), 1.0)
+    # with the odometry stopped too, the backup timer keeps the zeros coming
+    n0 = len(rig.commands(joints_t))
+    time.sleep(0.3)
+    late = rig.commands(joints_t)[n0:]
+    assert len(late) > 20 and all(not np.any(m.data) for _, m in late)
+    assert node.stats.watchdog_trips == 2
+
+
+def test_adapter_drops_counts_and_reports_bad_rig_messages(adapter_world):
+    cfg, node, rig, _cmd, states, events = adapter_world
+    publish_sample(rig, cfg, 0)
+    assert wait_for(lambda: len(states) == 1)
+    odo_t, js_t, cell_t = cfg.topics.odometry, cfg.topics.joint_states, cfg.topics.loadcells[2]
+    # (the 1st and 10th of each topic are reported: the telling ones go first)
+    zero_q = vehicle_to_odometry(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6), cfg, stamp_s=EPOCH_S + 5.0)
+    zero_q.pose.pose.orientation = type(zero_q.pose.pose.orientation)(x=0.0, y=0.0, z=0.0, w=0.0)
+    rig.put(odo_t, zero_q)
+    for i in range(12):
+        rig.put_bytes(odo_t, b"\x00\x01\x00\x00garbage" * (i + 1))
+    bad_js = arrays_to_joint_state(np.zeros(4), np.zeros(4), cfg)
+    bad_js.name = ["arm_joint_1", "arm_joint_2", "arm_joint_3", "elbow"]  # a joint missing
+    rig.put(js_t, bad_js)
+    rig.put_bytes(js_t, b"\x07\x07")
+    rig.put(cell_t, float64(cfg, math.nan))
+    assert wait_for(lambda: node.stats.bad.get(odo_t) == 13 and node.stats.bad.get(js_t) == 2
+                    and node.stats.bad.get(cell_t) == 1)
+    assert wait_for(lambda: len([e for e in events if e.kind == "bad-message"]) >= 4)
+    bad = [e for e in events if e.kind == "bad-message"]
+    assert all(e.source == "rig" for e in bad)
+    texts = " | ".join(e.text for e in bad)
+    assert "dropped 1 " in texts and "dropped 10 " in texts  # the 1st and the 10th of odometry
+    assert "missing joint 'arm_joint_4'" in texts and "norm 0" in texts and "non-finite" in texts
+    # the good data since still works, the bad cell did not replace the good one
+    publish_sample(rig, cfg, 1)
+    assert wait_for(lambda: len(states) == 2)
+    assert states[-1].step == 1 and states[-1].f_meas_N == pytest.approx(4.0)
+
+
+def test_adapter_allocates_per_thruster_commands(tmp_path):
+    cfg = loads_rig_config(THRUSTER_CFG)
+    port = free_port()
+    hub = BusNode(BusConfig.local(port, robot=ROBOT))
+    node = RigNode(cfg, bus(port))
+    rig = FakeRig(port, cfg)
+    obs = BusNode(bus(port))
+    try:
+        cmd = obs.publisher("command")
+        assert cmd.wait_matching(5.0) and rig.wait_matched()
+        tau = (12.0, -4.0, 3.0, 0.0, 0.0, 0.9, 0.1, 0.2, 0.3, 0.4)
+        cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="tracking", armed=True))
+        assert wait_for(lambda: rig.commands(cfg.topics.joint_efforts))
+        u = rig.commands(cfg.topics.thrusters)[-1][1]
+        assert len(u.data) == 4
+        # surge, sway, heave and yaw are reproduced; the lateral thruster's small roll moment is
+        # the least-squares price of a 4-thruster vehicle
+        np.testing.assert_allclose(thrusters_to_body_wrench(u, cfg)[[0, 1, 2, 5]], [12.0, -4.0 / 1.0009, 3.0, 0.9],
+                                   rtol=1e-3)
+        cmd.put(Command(robot=ROBOT, t_s=0.0, tau=(900.0,) + tau[1:], state_seq=0, step=0, mode="tracking", armed=True))
+        assert wait_for(lambda: len(rig.commands(cfg.topics.joint_efforts)) == 2)
+        assert max(rig.commands(cfg.topics.thrusters)[-1][1].data) == 25.0  # clipped to the limits
+        cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="disarmed", armed=False))
+        assert wait_for(lambda: len(rig.commands(cfg.topics.joint_efforts)) == 3)
+        assert list(rig.commands(cfg.topics.thrusters)[-1][1].data) == [0.0] * 4
+    finally:
+        node.close()
+        rig.close()
+        obs.close()
+        hub.close()
+
+
+# ----------------------------------------------------------------------------------------------
+# real processes: the loop closed through the adapter
+
+
+def test_rig_loop_tracks_the_force(tmp_path):
+    """Stand-in rig (tank plant, ROS frames, a panel far from the odometry origin) + uvms rig +
+    uvms controller: the true force settles on f_d = 5 N inside the steady envelope."""
+    duration = 12.0
+    odo_key = "tank/odometry"
+    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=duration, raw=(odo_key,), standin_sets=WAIT)
+    col = loop.col
+    try:
+        outs = loop.finish()
+        with col.lock:
+            truth = sorted(col.got["truth"], key=lambda m: m.seq)
+            tel = list(col.got["telemetry"])
+            cmds = list(col.got["command"])
+            states = list(col.got["state"])
+            raw_odo = list(col.raw[odo_key])
+    finally:
+        loop.close()
+    assert loop.standin.returncode == 0, outs["standin_err"]
+    st = summary(outs["standin"], "standin-rig")
+    rg = summary(outs["rig"], "rig")
+    n = int(round(duration / PERIOD_S)) + 1
+    print(f"\nstand-in: {st}\nadapter: {rg}")
+    assert st["samples"] == n and len(truth) >= n - 5
+    # the loop was closed through the adapter, the states answered by an armed, tracking
+    # controller (a State is withheld only when the joint state or force it would carry is older
+    # than the input timeout: a stand-in stalled for 0.1 s by a busy machine)
+    assert rg["bad"] == {} and rg["odometry"] == n
+    assert rg["states"] + rg["withheld"] == n and rg["withheld"] <= 0.01 * n
+    assert rg["commands"] >= 0.9 * n
+    assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
+        [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:5]
+    assert all(c.armed and c.mode == "tracking" for c in cmds)
+    # the force: after 6 s (rho_f within 0.3 % of its floor) inside the steady envelope, and close
+    t, e = force_tracking(truth, 6.0)
+    assert t.size > 0.9 * (duration - 6.0) / PERIOD_S
+    assert e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
+    assert abs(e.mean()) < 0.25 and np.sqrt(np.mean(e ** 2)) < 0.3, (e.mean(), np.sqrt(np.mean(e ** 2)))
+    # the frames round-trip: the raw ENU odometry is metres from the panel; our State has the
+    # vehicle about 0.45 m in front of it, and is exactly the adapter's conversion of that message
+    by_t = {round(s.t_s / PERIOD_S): s for s in states}
+    t0 = raw_odo[0][1].header.stamp
+    checked = 0
+    for _, odo in raw_odo[:200]:
+        k = round(((odo.header.stamp.sec - t0.sec) * 1e9 + odo.header.stamp.nanosec - t0.nanosec) * 1e-9 / PERIOD_S)
+        s = by_t.get(k)
+        if s is None:
+            continue
+        p, q, nu = odometry_to_vehicle(odo, loop.cfg)
+        assert s.p_world_vehicle_m == tuple(p) and s.q_world_vehicle == tuple(q) and s.nu_body == tuple(nu)
+        pos = odo.pose.pose.position
+        assert math.dist((pos.x, pos.y, pos.z), (0, 0, 0)) > 3.0
+        assert -0.6 < s.p_world_vehicle_m[0] < -0.3 and abs(s.p_world_vehicle_m[1]) < 0.1
+        checked += 1
+    assert checked > 100
+    print(f"\nrig loop: force error after 6 s: mean {e.mean():+.3f} N, rms {np.sqrt(np.mean(e ** 2)):.3f} N, "
+          f"range [{e.min():+.3f}, {e.max():+.3f}] N; stand-in rtt {st['rtt_us']}; adapter {rg['latency_us']}; "
+          f"answered {st['answered']}/{st['samples']}, deadline misses {st['deadline_misses']}")
+    no_leftovers(*loop.procs)
+
+
+def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
+    cfg_path = tmp_path / "rig.toml"
+    cfg_path.write_text(THRUSTER_CFG)
+    duration = 10.0
+    sensor = ["--set", "robot.force_sensor=wrist"]
+    loop = RigLoop(tmp_path, cfg_path, duration_s=duration, standin_sets=sensor + WAIT, controller_sets=sensor,
+                   raw=("rov/thrusters/command",))
+    col = loop.col
+    try:
+        outs = loop.finish()
+        with col.lock:
+            truth = sorted(col.got["truth"], key=lambda m: m.seq)
+            tel = list(col.got["telemetry"])
+            thr = list(col.raw["rov/thrusters/command"])
+    finally:
+        loop.close()
+    assert loop.standin.returncode == 0, outs["standin_err"]
+    rg = summary(outs["rig"], "rig")
+    assert rg["bad"] == {} and rg["states"] == int(round(duration / PERIOD_S)) + 1
+    assert tel and all(m.controller_state == "armed" and not m.breach for m in tel)
+    t, e = force_tracking(truth, 6.0)
+    assert t.size > 0 and e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
+    u = np.array([m.data for _, m in thr])
+    assert u.shape[1] == 4 and np.all(np.abs(u) <= 25.0) and np.any(u[:, 0] != u[:, 1])  # yaw used
+    no_leftovers(*loop.procs)
+
+
+def test_garbage_on_rig_topics_is_counted_reported_and_the_loop_goes_on(tmp_path):
+    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=8.0, standin_sets=WAIT)
+    col = loop.col
+    cfg = loop.cfg
+    s = col.node.session
+    evil = {k: s.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
+            for k in ("tank/odometry", "tank/arm/joint_states", "tank/panel/cell_1")}
+    try:
+        assert col.wait(lambda: col.n("truth") > 1000, 40.0), "no closed loop"
+        n_truth, n_cmd = col.n("truth"), col.n("command")
+        js = arrays_to_joint_state(np.zeros(4), np.zeros(4), cfg)
+        js.name = ["a", "b", "c", "d"]  # valid CDR, but none of our joints
+        evil["tank/arm/joint_states"].put(RigCodec(cfg).encode(js))
+        for _ in range(10):
+            evil["tank/arm/joint_states"].put(b"\x00\x01\x00\x00\xff\xff\xff\xff")
+        for i in range(25):
+            evil["tank/odometry"].put(b"\xde\xad\xbe\xef" * i)
+        evil["tank/panel/cell_1"].put(RigCodec(cfg).encode(float64(cfg, math.inf)))
+        assert col.wait(lambda: len(col.events("bad-message", "rig")) >= 4, 5.0)
+        assert col.wait(lambda: col.n("truth") > n_truth + 1000 and col.n("command") > n_cmd + 1000, 10.0), \
+            "the loop stopped"
+        outs = loop.finish()
+    finally:
+        for p in evil.values():
+            p.undeclare()
+        loop.close()
+    rg = summary(outs["rig"], "rig")
+    assert rg["bad"] == {"/tank/odometry": 25, "/tank/arm/joint_states": 11, "/tank/panel/cell_1": 1}
+    texts = [e.text for e in col.events("bad-message", "rig")]
+    assert any(t.startswith("/tank/odometry: dropped 1 ") for t in texts)
+    assert any(t.startswith("/tank/odometry: dropped 10 ") for t in texts)
+    assert any("/tank/arm/joint_states: dropped 1 " in t for t in texts)
+    assert any("missing joint" in t for t in texts)  # the valid JointState without our joints
+    # the loop went on: every sample became a State, the controller stayed armed without breach
+    st = summary(outs["standin"], "standin-rig")
+    assert rg["states"] == st["samples"] and rg["withheld"] == 0
+    with col.lock:
+        tel = list(col.got["telemetry"])
+        truth = list(col.got["truth"])
+    assert all(m.controller_state == "armed" and not m.breach for m in tel)
+    assert min(m.f_true_N for m in truth[len(truth) // 2:]) > 4.0
+    no_leftovers(*loop.procs)
+
+
+def test_killing_the_controller_makes_the_adapter_zero_the_rig_within_the_timeout(tmp_path):
+    keys = ("tank/wrench_command", "tank/arm/effort_controller/commands")
+    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=8.0, raw=keys)
+    col = loop.col
+    timeout = 0.05
+    try:
+        assert col.wait(lambda: col.n("command") > 1000, 40.0), "no closed loop"
+        loop.ctrl.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        assert col.wait(lambda: any("no command" in e.text for e in col.events("watchdog", "rig")), 2.0)
+        assert col.wait(lambda: any("controller lost" in e.text for e in col.events("liveliness", "rig")), 2.0)
+        time.sleep(0.5)
+        with col.lock:
+            joints = list(col.raw[keys[1]])
+            wrench = list(col.raw[keys[0]])
+        outs = loop.finish()
+    finally:
+        loop.close()
+    after = [(t, m) for t, m in joints if t > t_kill]
+    zero_t = [t for t, m in after if not np.any(m.data)]
+    assert zero_t, "no zero efforts after the kill"
+    first_zero = zero_t[0] - t_kill
+    # the commands in flight at the kill, then nothing for the timeout, then zeros only
+    assert first_zero < timeout + 0.03, f"first zero efforts {first_zero * 1e3:.1f} ms after the kill"
+    assert all(not np.any(m.data) for t, m in after if t > t_kill + timeout + 0.03)
+    assert all(not np.any(ros_to_body_wrench(m, loop.cfg)) for t, m in wrench if t > t_kill + timeout + 0.03)
+    span = [t for t in zero_t if t > t_kill + 0.1]
+    rate = (len(span) - 1) / (span[-1] - span[0])
+    assert 300 < rate < 560, f"zero efforts at {rate:.0f} Hz, expected one per 2 ms period"
+    # what the stand-in rig applied: zero effort from then on (it has no watchdog of its own)
+    log = loop.standin_log()
+    tau_cols = [c for c in log.dtype.names if c.startswith("tau_")]
+    late = log[log["wall_s"] > t_kill + timeout + 2 * PERIOD_S + 0.03]
+    assert late.size > 100
+    assert all(not np.any([row[c] for c in tau_cols]) for row in late)
+    early = log[(log["wall_s"] < t_kill - 0.1) & (log["held"] == 0)]
+    assert np.any([early[c] for c in tau_cols])  # and it was driven before
+    rg = summary(outs["rig"], "rig")
+    assert rg["watchdog_trips"] >= 1 and rg["watchdog_zero"] > 100
+    print(f"\nrig watchdog: first zero efforts {first_zero * 1e3:.1f} ms after the controller's SIGKILL "
+          f"(timeout {timeout * 1e3:.0f} ms), then {rate:.0f} Hz")
+    no_leftovers(*loop.procs)

@@ -1,0 +1,388 @@
+"""A simulator pretending to be the ROS 2 rig (``uvms standin-rig --config rig.toml --scenario NAME``).
+
+The plant of a scenario (the very ``plant_from_scenario`` / ``plant_step`` / ``measure`` of the
+offline loop) behind *exactly* the rig's ROS 2 topics, as zenoh-bridge-ros2dds would show them:
+raw Zenoh keys (the topic without its leading slash) carrying CDR with its 4-byte header, in ROS
+conventions (odometry ENU / body FLU for ``frames.convention = "ros"``, the panel placed in the
+odometry frame by the configured transform). Nothing of our bus is used for the loop: the rig
+adapter (``uvms rig``) is what connects it to the controller.
+
+Each control period, in real time:
+
+1. sample the sensors (``measure``: the scenario's noise and force sensor);
+2. publish the joint state, the force (one WrenchStamped, or the 4 load-cell Float64s), then the
+   odometry (last: the adapter publishes our State on the odometry, so the other two of the same
+   cycle are already there), all stamped with the same ``header.stamp`` (Unix time of the start
+   plus k periods, exact in nanoseconds);
+3. just before the period ends, step the plant over it with the latest commands received on the
+   command topics (zero when none): the body wrench (or B u of the thruster commands) and the
+   joint efforts, converted back to our FRD tau by server.rig's stand-in inverses.
+
+**Answer wait** (``answer_wait_s``, default 0: pure real time). A simulator can do what a rig
+cannot: wait, before stepping, for the command that answers the sample it published, up to
+``answer_wait_s`` (simulated time stands still meanwhile, the wall-clock pacing slips; counted in
+``waited``). The closed-loop tests use it so that a machine busy with other work cannot turn a
+late answer into a longer control delay than the design allows (the tank design tolerates
+about two 2 ms periods of delay at its start).
+
+It has **no watchdog of its own** (it applies the last command for ever): the worst case rig, so
+that a test proves the adapter's watchdog is what makes it safe.
+
+**Hold.** Until the first non-zero command arrives (or ``hold_s`` passes) the plant is held
+where the scenario places it (in contact, at rest) while the samples keep coming with advancing
+stamps: a controller that is still loading (or the adapter's watchdog zeros before it answers)
+would otherwise let the spring push the vehicle off the panel before the loop is closed.
+
+For the console and the tests it also publishes our ``Truth`` on ``uvms/@v1/<robot>/truth``
+(``t_s`` = the stamp relative to the first sample, the adapter's ``t_s``), and can write a CSV
+log of every sample (``--log``): what it measured, the true force, and the effort it applied.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from uvms.bus.messages import Truth, tup
+from uvms.bus.session import BusConfig, BusNode
+from uvms.compose import plant_from_scenario
+from uvms.server.rig import (
+    RigCodec,
+    RigConfig,
+    RigMessageError,
+    arrays_to_joint_state,
+    force_to_loadcells,
+    normal_force_to_wrench,
+    ros_to_body_wrench,
+    ros_to_joint_efforts,
+    thrusters_to_body_wrench,
+    vehicle_to_odometry,
+)
+from uvms.server.rig_node import percentiles_us
+from uvms.sim.current import current_world
+from uvms.sim.plant import plant_step, true_signals
+from uvms.sim.sensors import measure
+
+__all__ = ["StandinRig", "StandinStats", "run_standin", "main"]
+
+
+@dataclasses.dataclass
+class StandinStats:
+    samples: int = 0          #: samples published
+    held: int = 0             #: of which with the plant held (before the first command)
+    vehicle_commands: int = 0
+    joint_commands: int = 0
+    zero_commands: int = 0    #: command sets (joint efforts) that were all zero, vehicle too
+    answered: int = 0         #: steps whose joint command arrived after that sample's odometry
+    waited: int = 0           #: steps that waited for their answer (answer_wait_s > 0 only)
+    waited_s: float = 0.0     #: the time spent waiting, s
+    deadline_misses: int = 0  #: periods that overran
+    bad: dict = dataclasses.field(default_factory=dict)
+    #: odometry published -> the next joint efforts command received (the loop through the
+    #: bridge keys, the adapter and the controller), s
+    rtt_s: list = dataclasses.field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        return {"samples": self.samples, "held": self.held, "vehicle_commands": self.vehicle_commands,
+                "joint_commands": self.joint_commands, "zero_commands": self.zero_commands,
+                "answered": self.answered, "waited": self.waited, "waited_s": round(self.waited_s, 6),
+                "deadline_misses": self.deadline_misses, "bad": dict(self.bad),
+                "rtt_us": percentiles_us(self.rtt_s)}
+
+
+class StandinRig:
+    """The plant of ``scenario`` behind the ROS 2 topics of ``cfg``; :meth:`run` runs it."""
+
+    def __init__(self, cfg: RigConfig, scenario: Any, bus: BusConfig, *, truth: bool = True,
+                 hold_s: float = 10.0, log_path: str | Path | None = None, answer_wait_s: float = 0.0):
+        from uvms.nodes import true_error_function
+
+        self.cfg = cfg
+        self.codec = RigCodec(cfg)
+        self.rng = np.random.default_rng(scenario.seed)
+        self.setup = plant_from_scenario(scenario, self.rng)
+        model = self.setup.model
+        if model.n_joints != cfg.n_joints:
+            raise ValueError(f"scenario {scenario.name!r} has {model.n_joints} joints, the rig configuration "
+                             f"{cfg.n_joints} ({list(cfg.joint_names)})")
+        self.period = self.setup.control_period_s
+        self.n_samples = int(round(scenario.duration_s / self.period)) + 1
+        self.hold_s = hold_s
+        self.answer_wait_s = float(answer_wait_s)
+        self.true_errors = true_error_function(scenario)
+        self.log_path = Path(log_path) if log_path else None
+        self.stats = StandinStats()
+        self._lock = threading.Lock()
+        self._answer = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        n = model.n_joints
+        self._tau_body = np.zeros(6)
+        self._tau_joints = np.zeros(n)
+        self._any_nonzero = False
+        self._awaiting: float | None = None  # perf_counter of the last odometry not yet answered
+        self._answered = False
+        self._raw: list[Any] = []
+        self.node = BusNode(dataclasses.replace(bus, robot=cfg.robot))
+        try:
+            s = self.node.session
+            t = cfg.topics
+
+            def pub(topic: str) -> Any:
+                p = s.declare_publisher(topic[1:], congestion_control=zenoh.CongestionControl.BLOCK,
+                                        priority=zenoh.Priority.REAL_TIME, express=True)
+                self._raw.append(p)
+                return p
+
+            self.pub_odometry = pub(t.odometry)
+            self.pub_joints = pub(t.joint_states)
+            self.pub_wrench = pub(t.wrench) if t.wrench is not None else None
+            self.pub_cells = [pub(c) for c in t.loadcells] if t.loadcells is not None else None
+            vehicle_topic = t.body_wrench if t.body_wrench is not None else t.thrusters
+            assert vehicle_topic is not None
+            for topic, fn in ((vehicle_topic, self._on_vehicle), (t.joint_efforts, self._on_joints)):
+                self._raw.append(s.declare_subscriber(
+                    topic[1:], zenoh.handlers.Callback(self._guard(topic, fn), indirect=False)))
+            self.pub_truth = self.node.publisher("truth") if truth else None
+        except BaseException:
+            self.close()
+            raise
+
+    # -- commands (Zenoh's thread) ------------------------------------------------------------
+
+    def _guard(self, topic: str, fn: Any) -> Any:
+        key = topic[1:]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                fn(self.codec.decode(key, sample.payload.to_bytes()))
+            except Exception as e:  # garbage on a command topic: keep the last good command
+                with self._lock:
+                    self.stats.bad[topic] = self.stats.bad.get(topic, 0) + 1
+                if self.stats.bad[topic] in (1, 10, 100, 1000):
+                    print(f"standin-rig: {topic}: dropped {self.stats.bad[topic]} bad command(s): "
+                          f"{type(e).__name__}: {e}", file=sys.stderr, flush=True)
+
+        return on_sample
+
+    def _on_vehicle(self, msg: Any) -> None:
+        if self.cfg.topics.body_wrench is not None:
+            tau = ros_to_body_wrench(msg, self.cfg)
+        else:
+            tau = thrusters_to_body_wrench(msg, self.cfg)
+        with self._lock:
+            self._tau_body = tau
+            self.stats.vehicle_commands += 1
+
+    def _on_joints(self, msg: Any) -> None:
+        tau = ros_to_joint_efforts(msg, self.cfg)
+        now = time.perf_counter()
+        with self._lock:
+            self._tau_joints = tau
+            self.stats.joint_commands += 1
+            zero = not np.any(tau) and not np.any(self._tau_body)
+            if zero:
+                self.stats.zero_commands += 1
+            else:
+                self._any_nonzero = True
+            if self._awaiting is not None:
+                self.stats.rtt_s.append(now - self._awaiting)
+                self._awaiting = None
+                self._answered = True
+                self._answer.notify_all()
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._lock:
+            self._answer.notify_all()
+
+    def close(self) -> None:
+        while self._raw:
+            obj = self._raw.pop()
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
+        node = getattr(self, "node", None)
+        if node is not None:
+            node.close()
+
+    def wait_for_adapter(self, timeout_s: float = 10.0) -> bool:
+        """Wait until something subscribes to every topic we publish (the adapter, through the
+        bridge): samples published before that are lost."""
+        pubs = [self.pub_odometry, self.pub_joints, self.pub_wrench, *(self.pub_cells or [])]
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if all(_matching(p) for p in pubs if p is not None):
+                return True
+            time.sleep(0.005)
+        return False
+
+    def _publish(self, k: int, stamp_ns: int, meas: Any) -> None:
+        cfg, enc = self.cfg, self.codec.encode
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        js = arrays_to_joint_state(meas.q_joints_rad, meas.qd_joints_radps, cfg, frame_id="")
+        _stamp(js, sec, nsec)
+        self.pub_joints.put(enc(js))
+        if self.pub_wrench is not None:
+            w = normal_force_to_wrench(meas.f_meas_N, cfg)
+            _stamp(w, sec, nsec)
+            self.pub_wrench.put(enc(w))
+        else:
+            cells = meas.f_cells_N if meas.f_cells_N is not None else meas.f_meas_N
+            for p, m in zip(self.pub_cells, force_to_loadcells(cells, cfg)):
+                p.put(enc(m))
+        odo = vehicle_to_odometry(meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body, cfg)
+        _stamp(odo, sec, nsec)
+        data = enc(odo)
+        with self._lock:
+            self._awaiting = time.perf_counter()
+            self._answered = False
+        self.pub_odometry.put(data)
+
+    def _truth(self, k: int, st: Any) -> None:
+        if self.pub_truth is None:
+            return
+        s = self.setup
+        n = s.model.n_joints
+        vc, _ = current_world(st.t_s, s.current, st.current)
+        try:
+            self.pub_truth.put(Truth(
+                robot=self.node.robot, t_s=k * self.period, seq=k, f_true_N=float(st.contact[0]),
+                p_world_tool_m=tup(st.contact[4:7]), e_true=tup(self.true_errors(st)),
+                u_thrust_N=tup(st.x[13 + 2 * n:]), current_world_mps=tup(vc)))
+        except Exception:
+            pass
+
+    def run(self, n_samples: int | None = None) -> Any:
+        """Run ``n_samples`` periods (default: the scenario's duration) or until ``stop()``."""
+        s = self.setup
+        n_samples = self.n_samples if n_samples is None else n_samples
+        st, sst = s.state0, s.sensor_state0
+        T = self.period
+        period_ns = int(round(T * 1e9))
+        epoch0_ns = time.time_ns()
+        log = open(self.log_path, "w", buffering=1 << 20) if self.log_path else None
+        n = s.model.n_joints
+        if log is not None:
+            log.write(",".join(["k", "t_s", "wall_s", "held", "fresh", "f_true_N", "f_meas_N",
+                                *[f"tau_{i + 1}" for i in range(6 + n)]]) + "\n")
+        held = True
+        t_hold_end = time.monotonic() + self.hold_s
+        step_budget = 3e-4  # how early to start the step before the period ends (measured below)
+        wall0 = time.monotonic()
+        k = 0
+        try:
+            while k < n_samples and not self._stop.is_set():
+                true = true_signals(s.model, st)
+                meas, sst = measure(true, s.sensor_kind, s.noise, s.loadcells, sst, T, self.rng)
+                self._publish(k, epoch0_ns + k * period_ns, meas)
+                self._truth(k, st)
+                self.stats.samples = k + 1
+                t_next = wall0 + (k + 1) * T
+                _sleep_until(t_next - step_budget)
+                with self._lock:
+                    if self.answer_wait_s > 0 and not held and not self._answered:
+                        t_w = time.perf_counter()
+                        self._answer.wait_for(lambda: self._answered or self._stop.is_set(), self.answer_wait_s)
+                        self.stats.waited += 1
+                        self.stats.waited_s += time.perf_counter() - t_w
+                    tau = np.concatenate([self._tau_body, self._tau_joints])
+                    fresh = self._answered
+                    nonzero = self._any_nonzero
+                if held and (nonzero or time.monotonic() >= t_hold_end):
+                    held = False
+                t0 = time.perf_counter()
+                if held:
+                    self.stats.held += 1
+                    st = dataclasses.replace(st, t_s=st.t_s + T)  # held in place, time goes on
+                    applied = np.zeros(6 + n)
+                else:
+                    st = plant_step(s.model, st, tau, s.step, s.current, self.rng)
+                    applied = tau
+                    self.stats.answered += bool(fresh)
+                step_budget = min(0.5 * T, max(step_budget * 0.9, 1.5 * (time.perf_counter() - t0) + 1e-4))
+                if log is not None:
+                    log.write(f"{k},{k * T:.9g},{time.monotonic():.6f},{int(held)},{int(fresh)},"
+                              f"{float(true.f_contact_N):.9g},{float(meas.f_meas_N):.9g},"
+                              + ",".join(f"{v:.9g}" for v in applied) + "\n")
+                k += 1
+                late = time.monotonic() - t_next
+                if late > 0:
+                    self.stats.deadline_misses += 1
+                    if late > T:  # do not try to catch a backlog up
+                        wall0 += late
+                else:
+                    _sleep_until(t_next)
+        finally:
+            if log is not None:
+                log.close()
+        return st
+
+
+def _matching(pub: Any) -> bool:
+    status = pub.matching_status
+    return bool(getattr(status, "matching", status))
+
+
+def _stamp(msg: Any, sec: int, nsec: int) -> None:
+    stamp = msg.header.stamp
+    msg.header.stamp = type(stamp)(sec=sec, nanosec=nsec)
+
+
+def _sleep_until(t_wall: float) -> None:
+    left = t_wall - time.monotonic()
+    if left > 0:
+        time.sleep(left)
+
+
+# ----------------------------------------------------------------------------------------------
+# the process
+
+
+def run_standin(cfg: RigConfig, scenario: Any, bus: BusConfig, *, truth: bool = True, hold_s: float = 10.0,
+                log_path: str | None = None, answer_wait_s: float = 0.0, wait_s: float = 10.0,
+                stream=sys.stdout) -> int:
+    rig = StandinRig(cfg, scenario, bus, truth=truth, hold_s=hold_s, log_path=log_path,
+                     answer_wait_s=answer_wait_s)
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        rig.stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, on_signal)
+        except ValueError:
+            pass
+    try:
+        if not rig.wait_for_adapter(wait_s):
+            print(f"standin-rig: nobody subscribed to the rig's topics after {wait_s:g} s; publishing anyway",
+                  file=sys.stderr, flush=True)
+        print(f"standin-rig: scenario {scenario.name}, {rig.n_samples} samples at "
+              f"{1.0 / rig.period:.0f} Hz, robot {cfg.robot}", file=stream, flush=True)
+        rig.run()
+    finally:
+        rig.close()
+        print("standin-rig: " + json.dumps(rig.stats.summary()), file=stream, flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m uvms.standin_rig ...``: the same as ``uvms standin-rig ...``."""
+    from uvms.cli import main as cli_main
+
+    return cli_main(["standin-rig", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
