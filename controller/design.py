@@ -683,6 +683,16 @@ def ppc_params_from_settings(
               decay_zeta=float(vel.decay), K_zeta=Kz, force_filter_hz=ff_hz, velocity_filter_hz=fv_hz,
               pose_filter_hz=pose_filter_hz if mode == "hardened" else 0.0,
               breach_action=c.breach_action, force_min_N=perf.force_min_N)
+    # the safe behaviour's damping (after a breach) must itself be stable at this sample period:
+    # half the level-II linear gain, but at most a pole-times-(period + actuator lag) of 0.5 on the
+    # inertia's lower bound (the paper's K_zeta = 2 at T = 0.1 s would limit-cycle the light joints)
+    q_safe = DESIGN_POSTURE_RAD if q_nominal_rad is None else tuple(q_nominal_rad)
+    m_safe = np.asarray(inertia_lower if inertia_lower is not None else default_inertia_lower(settings.robot, q_safe),
+                        dtype=float)
+    lag_safe = np.asarray(default_actuator_lag(settings.robot) if actuator_lag_s is None else actuator_lag_s,
+                          dtype=float)
+    kw["safe_gain"] = np.minimum(2.0 * np.asarray(Kz, dtype=float) / np.asarray(rinf, dtype=float) ** 2,
+                                 0.5 * m_safe / (dt + lag_safe))
     if mode == "hardened":
         kw.update(integral_gain=K_I, vehicle_compensation=float(vehicle_compensation),
                   posture_gain=float(posture_gain),

@@ -300,3 +300,23 @@ def test_hardened_settings_compose_the_extras_and_paper_mode_has_none():
     Pp, _ = ppc_params_from_settings(sp, TAU_MAX, stiffness_bound_Npm=bound)
     assert np.all(Pp.integral_gain == 0) and Pp.posture_gain == 0 and Pp.vehicle_compensation == 0
     assert Pp.force_filter_schedule == 0 and Pp.force_rate_feedforward_mpN == 0 and Pp.joint_limit_gain == 0.2
+
+
+@pytest.mark.parametrize("period_s", [1e-3, 0.1])
+def test_safe_damping_is_stable_at_the_sample_period(period_s):
+    """After a breach the safe loop tau = -g zeta must not limit-cycle: g (T + tau_act) / m_lower <= 0.5
+    on every DoF, in both modes (the paper's K_zeta = 2 gives g = 4 N m s/rad, hundreds of 1/s on a
+    light joint: unstable at T = 0.1 s)."""
+    from uvms.controller.config import ControllerSettings
+    from uvms.controller.design import default_actuator_lag
+
+    m = default_inertia_lower("paper-auv", QD)
+    lag = default_actuator_lag("paper-auv")
+    for mode in ("paper", "hardened"):
+        s = ControllerSettings(control_period_s=period_s)
+        s = s.model_copy(update={"controller": s.controller.model_copy(update={"mode": mode})})
+        P, _ = ppc_params_from_settings(s, TAU_MAX, stiffness_bound_Npm=contact_stiffness_bound(300.0, 2.0, 5.0))
+        assert np.all(P.safe_gain * (period_s + lag) / m <= 0.5 + 1e-12), mode
+        assert np.all(P.safe_gain <= 2.0 * P.K_zeta / P.rho_zeta_inf**2 + 1e-12)
+        if mode == "hardened" and period_s == 1e-3:  # half the designed level-II gain, as before
+            np.testing.assert_allclose(P.safe_gain, 2.0 * P.K_zeta / P.rho_zeta_inf**2)
