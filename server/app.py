@@ -183,6 +183,8 @@ def create_app(console: ConsoleBus, *, recordings_dir: Path | None = None, viser
                 if evs:
                     state["last_event"] = evs[-1]["id"]
                     frame["events"] = evs
+                if scene is not None:
+                    frame["picked"] = {"seq": scene.picked_seq, "points": list(scene.picked)}
                 if k % 5 == 0:
                     st = console.status()
                     st["links"]["ws_clients"] = len(fanout.clients)
@@ -296,7 +298,10 @@ def create_app(console: ConsoleBus, *, recordings_dir: Path | None = None, viser
             force, path, _ = _specs(console, body)
         except ValueError as e:
             raise HTTPException(422, {"reasons": [str(e)]}) from None
-        return _preview(console, force, path)
+        pre = _preview(console, force, path)
+        if scene is not None:
+            scene.set_preview(pre["points_m"])
+        return pre
 
     @app.post("/api/reference", response_model=ReferenceAnswer,
               responses={422: {"description": "invalid, infeasible, or refused by the controller"}},

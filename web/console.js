@@ -214,6 +214,7 @@ function connect() {
     if (fr.samples.length) S.dirty = true;
     if (fr.tool) { S.tool = fr.tool; S.trail.push([fr.tool[1], fr.tool[2]]); if (S.trail.length > 200) S.trail.shift(); }
     if (fr.target) S.target = fr.target;
+    if (fr.picked && fr.picked.seq !== S.pickedSeq) pickedIn(fr.picked);
     if (fr.events) fr.events.forEach(addEvent);
     if (fr.status) showStatus(fr.status);
     $("st-t").textContent = fr.t_s.toFixed(2);
@@ -469,6 +470,22 @@ $("panelmap").addEventListener("click", (e) => {
   setPoints(pts);
   preview();
 });
+
+// waypoints picked by clicking the panel in the 3D view arrive with the frames
+S.pickedSeq = undefined; S.pickedCount = 0;
+function pickedIn(p) {
+  const first = S.pickedSeq === undefined;
+  S.pickedSeq = p.seq;
+  if (p.points.length < S.pickedCount) S.pickedCount = 0;  // cleared in the 3D view
+  const fresh = p.points.slice(S.pickedCount);
+  S.pickedCount = p.points.length;
+  if (first || !fresh.length) return;
+  $("traj-type").value = "waypoints"; $("traj-type").dispatchEvent(new Event("change"));
+  const pts = parsePoints();
+  if (!pts.length && S.tool) pts.push([S.tool[1], S.tool[2]]);
+  setPoints(pts.concat(fresh));
+  preview();
+}
 
 // ------------------------------------------------------------------------------------------
 // parameters

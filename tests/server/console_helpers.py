@@ -79,7 +79,12 @@ class ConsoleSystem:
         if not self.record:
             cmd.append("--no-record")
         server = self._spawn("server", cmd)
-        line = _readline(server, 60.0)
+        deadline = time.monotonic() + 60.0
+        line = ""
+        while time.monotonic() < deadline and "uvms console: http://" not in line:
+            line = _readline(server, max(0.1, deadline - time.monotonic()))
+            if not line and server.poll() is not None:
+                break
         if "uvms console: http://" not in line:
             self.stop()
             raise RuntimeError(f"console did not start: {line!r} {self.logs['server'].read_text()}")

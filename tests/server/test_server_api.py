@@ -25,7 +25,7 @@ from console_helpers import ConsoleSystem, pid_alive  # noqa: E402
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    s = ConsoleSystem(tmp_path_factory.mktemp("console"), scenario="tank", viser=False, record=False)
+    s = ConsoleSystem(tmp_path_factory.mktemp("console"), scenario="tank", viser=True, record=False)
     s.start()
     try:
         yield s
@@ -201,3 +201,22 @@ def test_the_web_client_and_its_vendored_library_are_served(system):
         assert r.status_code == 200 and len(r.content) > 500, path
     ref = system.get("/api/reference").json()
     assert ref["reference"]["path"]["type"] in ("sine", "line", "waypoints") and len(ref["points_m"]) == 240
+
+
+def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
+    import viser
+
+    page = system.get("/viser/")
+    assert page.status_code == 200 and "<html" in page.text.lower() and len(page.content) > 100_000
+    assert system.get("/viser", follow_redirects=True).status_code == 200  # redirected to /viser/
+    proto = f"viser-v{viser.__version__}"
+
+    async def talk():
+        url = system.url.replace("http", "ws") + "/viser"
+        async with websockets.connect(url, subprotocols=[proto], max_size=None) as ws:
+            assert ws.subprotocol == proto
+            got = [await asyncio.wait_for(ws.recv(), 10.0) for _ in range(3)]
+        return got
+
+    got = asyncio.run(talk())
+    assert all(isinstance(m, bytes) and m for m in got)  # viser's binary scene messages

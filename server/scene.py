@@ -1,0 +1,253 @@
+"""The 3D view (viser 1.x): the vehicle, its thrusters, the arm, the panel, the contact, the
+desired path, the moving target and the water current, updated from the bus at ``rate_hz``.
+
+viser's server is bound to 127.0.0.1 on a free port and reached through the console's reverse
+proxy (``/viser/``). Everything is drawn in the world frame of docs/conventions.md (NED, x into
+the panel, z down: the viewer's up direction is ``-z``):
+
+- ``/vehicle``: pose from State (position, quaternion [w, x, y, z], viser's own order), with the
+  hull box and ``/vehicle/thrusters`` arrows in body axes, each ``u_j * scale`` long along its
+  direction (scale: the largest rating draws half a hull length);
+- ``/arm``: one segment per link between consecutive DH frame origins (``server.kinematics``),
+  ``/arm/joints`` their origins;
+- ``/panel`` (a thin box at x = panel_x; click it to pick a waypoint), ``/path`` (the reference in
+  force, on the panel), ``/preview`` (a previewed trajectory), ``/target`` (p_d(t)), ``/tool``
+  (the true contact point), ``/force`` (the contact force arrow along -x, 0.4 m at f_max);
+- ``/current``: the water velocity, 1 m per m/s, from a point above the vehicle;
+- camera presets in viser's GUI panel (side, panel, top, tool).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import threading
+import time
+
+import numpy as np
+
+from .kinematics import arm_frames_world
+from .node import ConsoleBus
+from .paths import sample_path, target_at
+
+__all__ = ["Scene"]
+
+log = logging.getLogger("uvms.server")
+
+HULL = (240, 190, 40)
+PANEL = (175, 175, 165)
+ARM = (80, 85, 110)
+THRUST = (255, 127, 14)
+RED = (214, 39, 40)
+GREEN = (44, 160, 44)
+BLUE = (61, 139, 253)
+AMBER = (230, 167, 0)
+CURRENT = (23, 190, 207)
+PANEL_THICKNESS_M = 0.02
+
+
+class Scene:
+    """One viser server drawing one robot (``console``'s latest State and Truth)."""
+
+    def __init__(self, console: ConsoleBus, rate_hz: float = 20.0, port: int = 0):
+        import viser
+
+        self.console = console
+        self.desc = d = console.desc
+        self.rate_hz = rate_hz
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; our stdout is the URL line
+            self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+        self.port = self.server.get_port()
+        self.picked: list[tuple[float, float]] = []
+        self.picked_seq = 0
+        self.updates = 0
+        self._stop = threading.Event()
+        self._ref_drawn = None
+        self.server.gui.configure_theme(control_width="small", dark_mode=False, show_logo=False,
+                                        show_share_button=False)
+        self.server.gui.main_panel.minimize()  # the camera presets are one click away
+        sc = self.server.scene
+        sc.set_up_direction("-z")
+        px = d.panel.x_m
+        (cy, cz), (sy, sz) = d.panel.center_yz_m, d.panel.size_m
+        self.panel = sc.add_box("/panel", color=PANEL, dimensions=(PANEL_THICKNESS_M, sy, sz),
+                                position=(px + PANEL_THICKNESS_M / 2, cy, cz))
+        self.panel.on_click(self._on_panel_click)
+        sc.add_grid("/panel_grid", width=sy, height=sz, plane="yz", cell_size=0.05, section_size=0.25,
+                    position=(px - 0.001, cy, cz), cell_color=(120, 120, 120), section_color=(90, 90, 90))
+        self.vehicle = sc.add_frame("/vehicle", show_axes=True, axes_length=0.15, axes_radius=0.006)
+        L, W, H = d.hull_m
+        sc.add_box("/vehicle/hull", color=HULL, dimensions=(L, W, H))
+        thr = d.thrusters
+        self._thr_pos = np.asarray(thr.positions_body_m, float).reshape(-1, 3)
+        self._thr_dir = np.asarray(thr.directions_body, float).reshape(-1, 3)
+        tmax = max([abs(x) for x in thr.thrust_max_N] + [1e-9])
+        self._thr_scale = 0.5 * L / tmax
+        self.thrusters = sc.add_arrows("/vehicle/thrusters", self._thr_points(np.zeros(len(self._thr_pos))),
+                                       THRUST, shaft_radius=0.008, head_radius=0.018, head_length=0.03)
+        n = d.n_joints
+        self._link_d = d.arm.link_diameter_m or 0.06
+        frames = arm_frames_world(d.arm, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), [0.0] * n)
+        self.arm = sc.add_line_segments("/arm", self._segments(frames), ARM, thickness=self._link_d)
+        self.joints = sc.add_point_cloud("/arm_joints", frames, (40, 40, 50), point_size=self._link_d * 1.2,
+                                         point_shape="circle")
+        self.tool = sc.add_icosphere("/tool", radius=0.015, color=RED)
+        self._f_scale = 0.4 / d.force_max_N if d.force_max_N > 0 else 0.05
+        self.force = sc.add_arrows("/force", np.zeros((1, 2, 3)), RED, shaft_radius=0.006, head_radius=0.014,
+                                   head_length=0.03)
+        self.target = sc.add_icosphere("/target", radius=0.012, color=GREEN)
+        self.path = sc.add_line_segments("/path", np.zeros((1, 2, 3)), GREEN, thickness=0.004)
+        self.preview = sc.add_line_segments("/preview", np.zeros((1, 2, 3)), BLUE, thickness=0.004, visible=False)
+        self.picks = sc.add_point_cloud("/picked", np.zeros((1, 3)), AMBER, point_size=0.012,
+                                        point_shape="circle", visible=False)
+        self.current = sc.add_arrows("/current", np.zeros((1, 2, 3)), CURRENT, shaft_radius=0.006,
+                                     head_radius=0.015, head_length=0.03)
+        sc.add_label("/current/label", "current", position=(0.0, 0.0, 0.0))
+        self._gui()
+        cam = self.server.initial_camera
+        cam.position, cam.look_at = self._preset("side")
+        self._thread = threading.Thread(target=self._run, name="console-scene", daemon=True)
+        self._thread.start()
+
+    # -- geometry helpers --------------------------------------------------------------------------
+
+    def _thr_points(self, u: np.ndarray) -> np.ndarray:
+        u = np.asarray(u, float).reshape(-1)[: len(self._thr_pos)]
+        if u.size < len(self._thr_pos):
+            u = np.r_[u, np.zeros(len(self._thr_pos) - u.size)]
+        ends = self._thr_pos + self._thr_dir * (u * self._thr_scale)[:, None]
+        return np.stack([self._thr_pos, ends], axis=1)
+
+    @staticmethod
+    def _segments(frames: np.ndarray) -> np.ndarray:
+        return np.stack([frames[:-1], frames[1:]], axis=1)
+
+    def _panel_points(self, yz: np.ndarray) -> np.ndarray:
+        px = self.desc.panel.x_m - 0.003
+        pts = np.column_stack([np.full(len(yz), px), yz[:, 0], yz[:, 1]])
+        return self._segments(pts) if len(pts) > 1 else np.zeros((1, 2, 3))
+
+    # -- camera presets and GUI ------------------------------------------------------------------------
+
+    def _focus(self) -> np.ndarray:
+        tr = self.console.truth
+        if tr is not None:
+            return np.asarray(tr.p_world_tool_m, float)
+        d = self.desc
+        return np.array([d.panel.x_m - 0.3, *d.panel.center_yz_m])
+
+    def _preset(self, name: str) -> tuple[tuple, tuple]:
+        f = self._focus()
+        st = self.console.state
+        v = np.asarray(st.p_world_vehicle_m, float) if st is not None else f - np.array([0.6, 0.0, 0.0])
+        if name == "panel":
+            pos, look = f + np.array([-1.6, 0.0, 0.0]), f
+        elif name == "top":
+            mid = (f + v) / 2
+            pos, look = mid + np.array([-0.05, 0.0, -1.8]), mid
+        elif name == "tool":
+            pos, look = f + np.array([-0.25, -0.3, -0.15]), f
+        else:  # side
+            mid = (f + v) / 2
+            pos, look = mid + np.array([-0.3, -0.9, -0.35]), mid
+        return tuple(float(x) for x in pos), tuple(float(x) for x in look)
+
+    def _gui(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Camera"):
+            for name, label in (("side", "Side"), ("panel", "Facing the panel"), ("top", "Top"),
+                                ("tool", "Tool close-up")):
+                b = gui.add_button(label)
+                b.on_click(lambda ev, name=name: self.set_camera(name))
+        with gui.add_folder("Waypoints"):
+            gui.add_markdown("Click the panel to pick waypoints; the console's trajectory form receives them.")
+            gui.add_button("Clear picked").on_click(lambda ev: self.clear_picked())
+
+    def set_camera(self, name: str) -> None:
+        pos, look = self._preset(name)
+        for client in self.server.get_clients().values():
+            with client.atomic():
+                client.camera.position = pos
+                client.camera.look_at = look
+
+    def _on_panel_click(self, ev) -> None:
+        o, dvec = np.asarray(ev.ray_origin, float), np.asarray(ev.ray_direction, float)
+        if abs(dvec[0]) < 1e-9:
+            return
+        s = (self.desc.panel.x_m - o[0]) / dvec[0]
+        p = o + s * dvec
+        self.picked.append((float(p[1]), float(p[2])))
+        del self.picked[:-64]
+        self.picked_seq += 1
+        self._draw_picks()
+
+    def clear_picked(self) -> None:
+        self.picked.clear()
+        self.picked_seq += 1
+        self._draw_picks()
+
+    def _draw_picks(self) -> None:
+        if self.picked:
+            yz = np.asarray(self.picked, float)
+            self.picks.points = np.column_stack([np.full(len(yz), self.desc.panel.x_m - 0.004), yz])
+            self.picks.visible = True
+        else:
+            self.picks.visible = False
+
+    # -- references --------------------------------------------------------------------------------
+
+    def set_reference(self, ref) -> None:
+        """Draw the path of a Reference (the one the controller accepted)."""
+        _, yz = sample_path(ref.path, 240)
+        self.path.points = self._panel_points(yz)
+        self.preview.visible = False
+        self._ref_drawn = ref
+
+    def set_preview(self, points_m) -> None:
+        yz = np.asarray(points_m, float).reshape(-1, 2)
+        if len(yz) > 1:
+            self.preview.points = self._panel_points(yz)
+            self.preview.visible = True
+
+    # -- the update loop -------------------------------------------------------------------------------
+
+    def update(self) -> None:
+        c, d = self.console, self.desc
+        st, tr = c.state, c.truth
+        if c.reference is not self._ref_drawn:
+            self.set_reference(c.reference)
+        yz, _ = target_at(c.reference, c.sim_time())
+        with self.server.atomic():
+            self.target.position = (d.panel.x_m - 0.006, float(yz[0]), float(yz[1]))
+            if st is not None:
+                q = st.q_world_vehicle
+                self.vehicle.position = tuple(st.p_world_vehicle_m)
+                self.vehicle.wxyz = tuple(q)
+                frames = arm_frames_world(d.arm, st.p_world_vehicle_m, q, st.q_joints_rad)
+                self.arm.points = self._segments(frames)
+                self.joints.points = frames
+            if tr is not None:
+                p = np.asarray(tr.p_world_tool_m, float)
+                self.tool.position = tuple(p)
+                self.force.points = np.array([[p, p + np.array([-tr.f_true_N * self._f_scale, 0.0, 0.0])]])
+                self.thrusters.points = self._thr_points(np.asarray(tr.u_thrust_N, float))
+                base = (np.asarray(st.p_world_vehicle_m, float) if st is not None else p) + np.array([0.0, 0.0, -0.45])
+                cur = np.asarray(tr.current_world_mps, float)
+                self.current.points = np.array([[base, base + cur * 1.0]])
+        self.updates += 1
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        while not self._stop.wait(period):
+            try:
+                self.update()
+            except Exception:
+                log.exception("scene update failed")
+                time.sleep(1.0)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
