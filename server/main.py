@@ -53,7 +53,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         bound = sock.getsockname()[1]
         config = uvicorn.Config(app, log_level="warning", ws="websockets-sansio", lifespan="on",
                                 timeout_graceful_shutdown=2)
-        server = uvicorn.Server(config)
+        server = _Server(config)
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
         print(f"uvms console: http://{shown}:{bound}/", file=stream, flush=True)
         server.run(sockets=[sock])
@@ -64,6 +64,34 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
             scene.close()
         console.close()
     return 0
+
+
+class _Server:
+    """uvicorn's Server, stopping on SIGINT/SIGTERM without re-raising the signal afterwards
+    (uvicorn does, which would kill the process before the recorder closes its file)."""
+
+    def __new__(cls, config):
+        import contextlib
+        import signal
+        import threading
+
+        import uvicorn
+
+        class Server(uvicorn.Server):
+            @contextlib.contextmanager
+            def capture_signals(self):
+                if threading.current_thread() is not threading.main_thread():
+                    yield
+                    return
+                old = {s: signal.signal(s, lambda sig, frame: self.handle_exit(sig, frame))
+                       for s in (signal.SIGINT, signal.SIGTERM)}
+                try:
+                    yield
+                finally:
+                    for s, h in old.items():
+                        signal.signal(s, h)
+
+        return Server(config)
 
 
 def main(argv=None) -> int:

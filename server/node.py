@@ -78,6 +78,7 @@ class ConsoleBus:
         self.events: collections.deque = collections.deque(maxlen=max_events)
         self._event_id = 0
         self._listeners: list[Callable[[str, dict], None]] = []
+        self._sinks: list[Callable[[dict], None]] = []
         self.reference: Reference = _initial_reference(desc)
         self.paused = False
         self.pilot: dict | None = None
@@ -105,6 +106,10 @@ class ConsoleBus:
         """``fn(kind, item)``: kind "event" (a bus event as a dict) or "command" (an operator
         command as a dict); runs on the caller's thread: must not block."""
         self._listeners.append(fn)
+
+    def add_sample_sink(self, fn: Callable[[dict], None]) -> None:
+        """``fn(sample)`` for every sample as it is made (on Zenoh's thread: store only)."""
+        self._sinks.append(fn)
 
     def _notify(self, kind: str, item: dict) -> None:
         for fn in list(self._listeners):
@@ -156,6 +161,11 @@ class ConsoleBus:
         }
         with self._lock:
             self._samples.append(sample)
+        for fn in self._sinks:
+            try:
+                fn(sample)
+            except Exception:
+                log.exception("sample sink failed")
 
     def _on_event(self, m: Event) -> None:
         self._add_event({"t_s": m.t_s, "kind": m.kind, "severity": m.severity, "text": m.text,

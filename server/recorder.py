@@ -1,16 +1,39 @@
-"""Recordings of live runs: listing (and, below, the live recorder).
+"""Recordings of live runs (DESIGN section 7): :class:`LiveRecorder`, and their listing.
 
-Every recording is ``<dir>/<name>.rrd`` with a sidecar ``<name>.json`` (scenario, start time,
-duration, samples, whether it is still being written).
+Every live run is recorded to ``<dir>/live-<UTC time>-<scenario>.rrd`` with the blueprint of the
+offline runs (``uvms.record.build_blueprint``) and the same entities on the same ``sim_time``
+timeline (the plant's source time): ``force/...``, ``errors/<c>/...``, ``velocity/<i>/...``,
+``effort/tau_<i>`` (zeta order), ``thrusters/u_<j>``, ``world/...`` (vehicle, hull, thrusters, arm,
+tool, target, contact force, panel, desired path) and ``events``: every bus event and every
+operator command (who, what, the controller's verdict) as a text log. A sidecar
+``<name>.json`` says the scenario, the start, the duration, the sample count and whether the run
+is still being written.
+
+A run starts with the first controller sample and ends when the plant is lost, when no sample
+has come for ``idle_end_s``, when the source time goes back (a new plant), or at close. Logging
+is batched: the samples and 10 Hz 3D snapshots are buffered and sent with ``send_columns`` once a
+second (one ``rr.log`` per value costs ~35 us).
 """
 
 from __future__ import annotations
 
+import collections
 import json
+import logging
 import re
+import threading
+import time
+from datetime import datetime, timezone
 from pathlib import Path
 
-__all__ = ["list_recordings", "recording_path"]
+import numpy as np
+
+from .kinematics import arm_frames_world
+from .paths import sample_path, target_at
+
+__all__ = ["LiveRecorder", "list_recordings", "recording_path"]
+
+log = logging.getLogger("uvms.server")
 
 _NAME = re.compile(r"^[A-Za-z0-9._-]+\.rrd$")
 
@@ -43,3 +66,310 @@ def list_recordings(directory: Path | None) -> list[dict]:
                     "active": bool(meta.get("active", False))})
     out.sort(key=lambda r: r["modified"], reverse=True)
     return out
+
+
+# ----------------------------------------------------------------------------------------------
+# the live recorder
+
+
+def _time(t_s):
+    import rerun as rr
+
+    ns = np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64)
+    return rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]"))
+
+
+class _Run:
+    """One open recording."""
+
+    def __init__(self, recorder: "LiveRecorder", t0: float):
+        import rerun as rr
+
+        from uvms.record import build_blueprint
+        from uvms.report import RunDims
+
+        d = recorder.console.desc
+        self.recorder = recorder
+        stamp = datetime.now(timezone.utc)
+        name = f"live-{stamp:%Y%m%dT%H%M%S}-{re.sub(r'[^A-Za-z0-9_-]', '_', d.scenario or 'run')}"
+        self.path = recorder.directory / f"{name}.rrd"
+        self.side = self.path.with_suffix(".json")
+        self.started = stamp.isoformat()
+        self.t0 = t0
+        self.t_last = t0
+        self.samples = 0
+        self.dims = RunDims(0, len(d.dofs), d.n_joints, d.n_thrusters, tuple(d.dofs))
+        self.rec = rr.RecordingStream("uvms", make_default=False, make_thread_default=False)
+        self.rec.save(self.path, default_blueprint=build_blueprint(self.dims))
+        self.rec.send_recording_name(f"{d.scenario} (live)")
+        self._static()
+        self.write_side(active=True)
+
+    def _style(self, entity, name, color, width=1.5):
+        import rerun as rr
+
+        self.rec.log(entity, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
+
+    def _static(self) -> None:
+        import rerun as rr
+
+        from uvms.record import (ARM, DARK_RED, FILTERED, GREEN, GREY, HULL, MEASURED, PANEL,
+                                 PANEL_THICKNESS_M, RED, TAB10, THRUST)
+        from uvms.report import CHANNEL_UNITS, effort_unit, velocity_unit
+
+        d, rec = self.recorder.console.desc, self.rec
+        st = self._style
+        st("force/f_N", "f (true)", RED, 2.0)
+        st("force/f_meas_N", "f measured", MEASURED, 1.0)
+        st("force/f_filt_N", "f filtered (controller)", FILTERED, 1.0)
+        st("force/f_d_N", "f_d (desired)", GREEN, 2.0)
+        st("force/envelope_lo", "f_d + lo_f (eq. 11)", GREY)
+        st("force/envelope_hi", "f_d + hi_f (eq. 11)", GREY)
+        st("force/f_min", "f_min", DARK_RED, 2.0)
+        st("force/f_max", "f_max", DARK_RED, 2.0)
+        for c in ("f", "y", "z", "o1", "o2", "o3"):
+            st(f"errors/{c}/e", f"e_{c} ({CHANNEL_UNITS[c]})", RED)
+            st(f"errors/{c}/lo", f"lo_{c} = -M_lower rho_{c}", GREY)
+            st(f"errors/{c}/hi", f"hi_{c} = M_upper rho_{c}", GREY)
+        for i, dof in enumerate(self.dims.dofs, start=1):
+            st(f"velocity/{i}/e", f"e_zeta_{i} {dof} ({velocity_unit(dof)})", RED)
+            st(f"velocity/{i}/lo", f"-rho_zeta_{i}", GREY)
+            st(f"velocity/{i}/hi", f"rho_zeta_{i}", GREY)
+            st(f"effort/tau_{i}", f"tau_{i} {dof} ({effort_unit(dof)})", TAB10[(i - 1) % 10])
+        for j in range(1, d.n_thrusters + 1):
+            st(f"thrusters/u_{j}", f"u_{j} (N)", TAB10[(j - 1) % 10])
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
+        px = d.panel.x_m
+        (cy, cz), (sy, sz) = d.panel.center_yz_m, d.panel.size_m
+        rec.log("world/panel", rr.Boxes3D(centers=[[px + PANEL_THICKNESS_M / 2, cy, cz]],
+                                          half_sizes=[[PANEL_THICKNESS_M / 2, sy / 2, sz / 2]],
+                                          colors=[PANEL], fill_mode="solid"), static=True)
+        L, W, H = d.hull_m
+        rec.log("world/vehicle/hull", rr.Boxes3D(half_sizes=[[L / 2, W / 2, H / 2]], colors=[HULL],
+                                                 fill_mode="solid"), static=True)
+        rec.log("world/vehicle", rr.TransformAxes3D(0.3), static=True)
+        rec.log("world/vehicle/thrusters", rr.Arrows3D.from_fields(
+            origins=np.asarray(d.thrusters.positions_body_m, float).reshape(-1, 3), colors=[THRUST],
+            radii=[0.012]), static=True)
+        rec.log("world/arm", rr.LineStrips3D.from_fields(radii=[(d.arm.link_diameter_m or 0.06) / 2],
+                                                         colors=[ARM]), static=True)
+        rec.log("world/tool", rr.Points3D.from_fields(radii=[0.025], colors=[RED]), static=True)
+        rec.log("world/tool_desired", rr.Points3D.from_fields(radii=[0.02], colors=[GREEN]), static=True)
+        rec.log("world/contact_force", rr.Arrows3D.from_fields(colors=[RED], radii=[0.01]), static=True)
+        self.path_drawn = None
+        self.draw_path()
+
+    def draw_path(self) -> None:
+        import rerun as rr
+
+        from uvms.record import GREEN
+
+        ref = self.recorder.console.reference
+        if ref is self.path_drawn:
+            return
+        self.path_drawn = ref
+        _, yz = sample_path(ref.path, 240)
+        px = self.recorder.console.desc.panel.x_m - 0.002
+        pts = np.column_stack([np.full(len(yz), px), yz])
+        self.rec.log("world/desired_path", rr.LineStrips3D([pts], radii=[0.003], colors=[GREEN]), static=True)
+
+    def write_side(self, active: bool) -> None:
+        d = self.recorder.console.desc
+        info = {"scenario": d.scenario, "robot": d.robot, "started": self.started, "t0_s": self.t0,
+                "duration_s": round(self.t_last - self.t0, 3), "samples": self.samples, "active": active,
+                "open_with": f"rerun {self.path.name}"}
+        tmp = self.side.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(info, indent=1))
+        tmp.replace(self.side)
+
+    def send(self, samples: list[dict], snaps: list[tuple], texts: list[tuple]) -> None:
+        import rerun as rr
+
+        rec, d = self.rec, self.recorder.console.desc
+        if samples:
+            t = np.array([s["t"] for s in samples])
+            idx = _time(t)
+            col = lambda k: np.array([s[k] for s in samples], dtype=np.float64)  # noqa: E731
+            mat = lambda k, n: np.array([list(s[k]) + [np.nan] * (n - len(s[k])) for s in samples],  # noqa: E731
+                                        dtype=np.float64).reshape(len(samples), n)
+            fd = col("fd")
+            e, lo, hi = mat("e", 6), mat("lo", 6), mat("hi", 6)
+            nz = len(self.dims.dofs)
+            ez, rz = mat("ez", nz), mat("rz", nz)
+            tau = mat("tau", 6 + d.n_joints)
+            u = mat("u", d.n_thrusters)
+            sc = lambda ent, y: rec.send_columns(ent, indexes=[idx], columns=rr.Scalars.columns(scalars=y))  # noqa: E731
+            sc("force/f_N", col("f"))
+            sc("force/f_meas_N", col("fm"))
+            sc("force/f_filt_N", col("ff"))
+            sc("force/f_d_N", fd)
+            sc("force/envelope_lo", fd + lo[:, 0])
+            sc("force/envelope_hi", fd + hi[:, 0])
+            sc("force/f_min", np.full(len(t), d.force_min_N))
+            sc("force/f_max", np.full(len(t), d.force_max_N))
+            for k, c in enumerate(("f", "y", "z", "o1", "o2", "o3")):
+                sc(f"errors/{c}/e", e[:, k])
+                sc(f"errors/{c}/lo", lo[:, k])
+                sc(f"errors/{c}/hi", hi[:, k])
+            zeta_cols = list(d.vehicle_dofs) + [6 + j for j in range(d.n_joints)]
+            for i in range(nz):
+                sc(f"velocity/{i + 1}/e", ez[:, i])
+                sc(f"velocity/{i + 1}/lo", -rz[:, i])
+                sc(f"velocity/{i + 1}/hi", rz[:, i])
+                sc(f"effort/tau_{i + 1}", tau[:, zeta_cols[i]])
+            for j in range(d.n_thrusters):
+                sc(f"thrusters/u_{j + 1}", u[:, j])
+            self.samples += len(samples)
+            self.t_last = max(self.t_last, float(t[-1]))
+        if snaps:
+            ts = np.array([s[0] for s in snaps])
+            idx = _time(ts)
+            pv = np.array([s[1] for s in snaps])
+            qv = np.array([s[2] for s in snaps])
+            frames = np.array([s[3] for s in snaps])
+            tool = np.array([s[4] for s in snaps])
+            f = np.array([s[5] for s in snaps])
+            thr = np.array([s[6] for s in snaps])
+            target = np.array([s[7] for s in snaps])
+            K = len(snaps)
+            rec.send_columns("world/vehicle", indexes=[idx],
+                             columns=rr.Transform3D.columns(translation=pv, quaternion=qv[:, [1, 2, 3, 0]]))
+            rec.send_columns("world/arm", indexes=[idx], columns=rr.LineStrips3D.columns(strips=frames))
+            rec.send_columns("world/tool", indexes=[idx], columns=rr.Points3D.columns(positions=tool))
+            rec.send_columns("world/tool_desired", indexes=[idx], columns=rr.Points3D.columns(positions=target))
+            vec = np.zeros((K, 3))
+            vec[:, 0] = -f * (0.4 / d.force_max_N if d.force_max_N > 0 else 0.05)
+            rec.send_columns("world/contact_force", indexes=[idx],
+                             columns=rr.Arrows3D.columns(origins=tool, vectors=vec))
+            D = np.asarray(d.thrusters.directions_body, float).reshape(-1, 3)
+            if D.size and thr.shape[1] == len(D):
+                tmax = max([abs(x) for x in d.thrusters.thrust_max_N] + [1e-9])
+                v = thr[:, :, None] * D[None] * (0.5 * d.hull_m[0] / tmax)
+                rec.send_columns("world/vehicle/thrusters", indexes=[idx],
+                                 columns=rr.Arrows3D.columns(vectors=v.reshape(-1, 3)).partition(np.full(K, len(D))))
+        if texts:
+            rec.send_columns("events", indexes=[_time([x[0] for x in texts])],
+                             columns=rr.TextLog.columns(text=[x[1] for x in texts], level=[x[2] for x in texts]))
+        self.draw_path()
+        self.write_side(active=True)
+
+    def close(self) -> None:
+        try:
+            self.rec.flush()
+        finally:
+            self.rec.disconnect()
+            self.write_side(active=False)
+
+
+class LiveRecorder:
+    """Records the console's live runs into ``directory`` (see the module docstring)."""
+
+    def __init__(self, console, directory: Path, *, flush_s: float = 1.0, snapshot_hz: float = 10.0,
+                 idle_end_s: float = 5.0):
+        self.console = console
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.flush_s = flush_s
+        self.snapshot_hz = snapshot_hz
+        self.idle_end_s = idle_end_s
+        self.run: _Run | None = None
+        self.runs = 0
+        self._lock = threading.Lock()
+        self._samples: collections.deque = collections.deque(maxlen=20000)
+        self._texts: collections.deque = collections.deque(maxlen=5000)
+        self._snaps: list[tuple] = []
+        self._last_sample_wall = 0.0
+        self._plant_lost = False
+        self._stop = threading.Event()
+        console.add_sample_sink(self._on_sample)
+        console.add_listener(self._on_item)
+        self._thread = threading.Thread(target=self._loop, name="console-recorder", daemon=True)
+        self._thread.start()
+
+    # -- inputs (Zenoh's threads: store only) --------------------------------------------------------
+
+    def _on_sample(self, s: dict) -> None:
+        with self._lock:
+            self._samples.append(s)
+            self._last_sample_wall = time.monotonic()
+
+    def _on_item(self, kind: str, item: dict) -> None:
+        t = float(item.get("t_s") or self.console.sim_time())
+        if kind == "command":
+            text = f"[operator] {item.get('by', '?')}: {item.get('text', '')}"
+            level = "INFO"
+        else:
+            text = f"[{item.get('kind', 'event')}] {item.get('source', '?')}: {item.get('text', '')}"
+            level = {"alarm": "ERROR", "warning": "WARN"}.get(item.get("severity"), "INFO")
+            if item.get("kind") == "breach":
+                level = "ERROR"
+            if item.get("kind") == "liveliness" and "plant lost" in item.get("text", ""):
+                self._plant_lost = True
+        with self._lock:
+            self._texts.append((t, text, level))
+
+    # -- the loop ------------------------------------------------------------------------------------
+
+    def _snapshot(self) -> tuple | None:
+        c = self.console
+        st, tr = c.state, c.truth
+        if st is None or tr is None:
+            return None
+        frames = arm_frames_world(c.desc.arm, st.p_world_vehicle_m, st.q_world_vehicle, st.q_joints_rad)
+        yz, _ = target_at(c.reference, st.t_s)
+        return (st.t_s, tuple(st.p_world_vehicle_m), tuple(st.q_world_vehicle), frames.tolist(),
+                tuple(tr.p_world_tool_m), tr.f_true_N, tuple(tr.u_thrust_N),
+                (c.desc.panel.x_m, float(yz[0]), float(yz[1])))
+
+    def _loop(self) -> None:
+        next_flush = time.monotonic() + self.flush_s
+        period = 1.0 / self.snapshot_hz
+        while not self._stop.wait(period):
+            try:
+                if self.run is not None:
+                    snap = self._snapshot()
+                    if snap is not None and (not self._snaps or snap[0] > self._snaps[-1][0]):
+                        self._snaps.append(snap)
+                if time.monotonic() >= next_flush:
+                    next_flush = time.monotonic() + self.flush_s
+                    self.flush()
+            except Exception:
+                log.exception("live recorder failed")
+
+    def flush(self) -> None:
+        with self._lock:
+            samples = list(self._samples)
+            self._samples.clear()
+            texts = list(self._texts)
+            self._texts.clear()
+            idle = time.monotonic() - self._last_sample_wall if self._last_sample_wall else None
+        snaps, self._snaps = self._snaps, []
+        if self.run is not None and samples and samples[0]["t"] < self.run.t_last - 1.0:
+            self._end()  # the source time went back: a new plant, a new run
+        if self.run is None and samples:
+            self.run = _Run(self, samples[0]["t"])
+            self.runs += 1
+            self._plant_lost = False
+        if self.run is not None:
+            self.run.send(samples, snaps, texts)
+            if self._plant_lost or (idle is not None and idle > self.idle_end_s):
+                self._end()
+
+    def _end(self) -> None:
+        run, self.run = self.run, None
+        if run is not None:
+            run.close()
+
+    def current_info(self) -> dict | None:
+        r = self.run
+        if r is None:
+            return None
+        return {"name": r.path.name, "duration_s": round(r.t_last - r.t0, 3), "samples": r.samples}
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3.0)
+        try:
+            self.flush()
+        finally:
+            self._end()
