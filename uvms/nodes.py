@@ -7,8 +7,10 @@ over the bus equals the offline run for the same scenario and seed.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -177,6 +179,16 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         watcher.wait_for_peers(1, timeout_s=10.0)
         procs.append(subprocess.Popen(cmd + ["sim", *common, *busargs]
                                       + (["--lockstep"] if lockstep else []), env=env))
+        # the console (server/, its own process): port 8765, or any free one when taken
+        from uvms.cli import _parse_sets
+        from uvms.scenario import load_scenario, with_overrides
+
+        desc = console_description(with_overrides(load_scenario(scenario_ref), _parse_sets(sets)), bus.robot)
+        with socket.socket() as probe:
+            port = 8765 if probe.connect_ex(("127.0.0.1", 8765)) != 0 else free_port()
+        procs.append(subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", json.dumps(desc),
+                                       "--port", str(port), *busargs], env=env, stdout=subprocess.DEVNULL))
+        print(f"uvms up: console at http://127.0.0.1:{port}/", file=stream, flush=True)
         print(f"uvms up: plant and controller on {ep} (robot {bus.robot}); Ctrl-C stops",
               file=stream, flush=True)
         t_last = 0.0
