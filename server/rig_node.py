@@ -12,7 +12,10 @@ rig should publish its joint state and force *before* the odometry of the same c
 stand-in rig does), otherwise the State carries the previous cycle's joints and force. ``step``
 counts the States from 0; ``t_s`` is the odometry's ``header.stamp`` relative to the stamp of
 the first State (integer arithmetic on sec / nanosec, so epoch stamps lose nothing). An odometry
-whose stamp does not advance is refused (the controller's envelopes need a monotonic time). No
+whose stamp does not advance is refused (the controller's envelopes need a monotonic time). When
+the adapter is behind (several odometry messages waiting), only the newest publishes a State
+(the others are checked and counted as ``conflated``); likewise only the newest command goes to
+the rig. No
 State is published until a joint state and a force have arrived, nor while either is older than
 ``input_timeout_s`` (the controller's own stale-state watchdog then stops commanding).
 
@@ -112,7 +115,9 @@ class RigNodeStats:
     odometry: int = 0          #: valid odometry messages received
     states: int = 0            #: States published
     withheld: int = 0          #: odometry messages that published no State (inputs missing or stale)
+    conflated: int = 0         #: odometry messages passed over for a newer one (the worker was behind)
     commands: int = 0          #: Commands received from our bus
+    conflated_commands: int = 0  #: of which passed over for a newer one (the worker was behind)
     rig_commands: int = 0      #: command sets (vehicle + joints) sent to the rig, zeros included
     zero_commands: int = 0     #: of which zero efforts (not armed / disarmed / estop / bad)
     watchdog_zero: int = 0     #: zero efforts sent by the watchdog
@@ -130,7 +135,8 @@ class RigNodeStats:
     def summary(self) -> dict[str, Any]:
         return {
             "odometry": self.odometry, "states": self.states, "withheld": self.withheld,
-            "commands": self.commands, "rig_commands": self.rig_commands,
+            "conflated": self.conflated, "commands": self.commands,
+            "conflated_commands": self.conflated_commands, "rig_commands": self.rig_commands,
             "zero_commands": self.zero_commands, "watchdog_zero": self.watchdog_zero,
             "watchdog_trips": self.watchdog_trips, "bad": dict(self.bad), "bus_bad": dict(self.bus_bad),
             "latency_us": {"odometry_to_state": percentiles_us(self.state_s),
@@ -339,14 +345,27 @@ class RigNode:
                     self._inbox_cv.wait(self._backup_period())
                 items = list(self._inbox)
                 self._inbox.clear()
+            # Behind (a busy machine): every message is still decoded and checked (the counts of
+            # bad ones do not depend on the load), but only the newest odometry publishes a State
+            # and only the newest command goes to the rig: older ones are stale already.
+            last_odo = last_cmd = -1
+            for i, item in enumerate(items):
+                if item[0] == "rig" and item[1].role == "odometry":
+                    last_odo = i
+                elif item[0] == "command":
+                    last_cmd = i
             odometry = False
-            for item in items:
+            for i, item in enumerate(items):
                 try:
                     kind = item[0]
                     if kind == "rig":
-                        odometry |= self._on_rig(*item[1:])
+                        odometry |= self._on_rig(*item[1:], publish=i == last_odo)
                     elif kind == "command":
-                        self._apply_command(*item[1:])
+                        if i == last_cmd:
+                            self._apply_command(*item[1:])
+                        else:
+                            self.stats.commands += 1
+                            self.stats.conflated_commands += 1
                     else:
                         self.event(*item[1:])
                 except Exception as e:  # never die: say it, go on
@@ -357,8 +376,10 @@ class RigNode:
                 except Exception:  # the session is closing
                     return
 
-    def _on_rig(self, route: Any, data: bytes | None, t_in: float) -> bool:
-        """One rig message; True if it was a valid odometry (a control period)."""
+    def _on_rig(self, route: Any, data: bytes | None, t_in: float, publish: bool = True) -> bool:
+        """One rig message; True if it was a valid odometry (a control period). An odometry
+        with ``publish`` false is checked and counted but publishes no State (a newer one is
+        already waiting)."""
         topic = route.topic
         try:
             if data is None:
@@ -366,7 +387,7 @@ class RigNode:
             msg = self.codec.decode(route.key, data)
             role = route.role
             if role == "odometry":
-                self._on_odometry(msg, t_in)
+                self._on_odometry(msg, t_in, publish)
                 return True
             if role == "joint_states":
                 q, qd = joint_state_to_arrays(msg, self.cfg)
@@ -391,7 +412,7 @@ class RigNode:
             # the force is as old as its oldest cell
             self._force = (float(sum(self._cells)), min(self._cells_wall))  # type: ignore[arg-type]
 
-    def _on_odometry(self, msg: Any, t_in: float) -> None:
+    def _on_odometry(self, msg: Any, t_in: float, publish: bool = True) -> None:
         stamp = (int(msg.header.stamp.sec), int(msg.header.stamp.nanosec))
         p, q, nu = odometry_to_vehicle(msg, self.cfg)  # RigMessageError for NaN / bad quaternion
         last = self._last_stamp
@@ -403,6 +424,9 @@ class RigNode:
             self._periods.append(((stamp[0] - last[0]) * 1_000_000_000 + stamp[1] - last[1]) * 1e-9)
         self._last_stamp = stamp
         self.stats.odometry += 1
+        if not publish:
+            self.stats.conflated += 1
+            return
         now = self._clock()
         why = None
         if self._joints is None or self._force is None:

@@ -21,7 +21,8 @@ Each control period, in real time:
 **Answer wait** (``answer_wait_s``, default 0: pure real time). A simulator can do what a rig
 cannot: wait, before stepping, for the command that answers the sample it published, up to
 ``answer_wait_s`` (simulated time stands still meanwhile, the wall-clock pacing slips; counted in
-``waited``). The closed-loop tests use it so that a machine busy with other work cannot turn a
+``waited``). A zero command does not end the wait (it is what the adapter's watchdog sends when
+the controller is late: the wait is for the controller's answer). The closed-loop tests use it so that a machine busy with other work cannot turn a
 late answer into a longer control delay than the design allows (the tank design tolerates
 about two 2 ms periods of delay at its start).
 
@@ -130,6 +131,7 @@ class StandinRig:
         self._any_nonzero = False
         self._awaiting: float | None = None  # perf_counter of the last odometry not yet answered
         self._answered = False
+        self._nonzero_answer = False
         self._raw: list[Any] = []
         self.node = BusNode(dataclasses.replace(bus, robot=cfg.robot))
         try:
@@ -197,6 +199,8 @@ class StandinRig:
                 self.stats.rtt_s.append(now - self._awaiting)
                 self._awaiting = None
                 self._answered = True
+            if not zero:
+                self._nonzero_answer = True
                 self._answer.notify_all()
 
     # -- the loop -----------------------------------------------------------------------------
@@ -248,6 +252,7 @@ class StandinRig:
         with self._lock:
             self._awaiting = time.perf_counter()
             self._answered = False
+            self._nonzero_answer = False
         self.pub_odometry.put(data)
 
     def _truth(self, k: int, st: Any) -> None:
@@ -292,9 +297,10 @@ class StandinRig:
                 t_next = wall0 + (k + 1) * T
                 _sleep_until(t_next - step_budget)
                 with self._lock:
-                    if self.answer_wait_s > 0 and not held and not self._answered:
+                    if self.answer_wait_s > 0 and not held and not self._nonzero_answer:
                         t_w = time.perf_counter()
-                        self._answer.wait_for(lambda: self._answered or self._stop.is_set(), self.answer_wait_s)
+                        self._answer.wait_for(lambda: self._nonzero_answer or self._stop.is_set(),
+                                              self.answer_wait_s)
                         self.stats.waited += 1
                         self.stats.waited_s += time.perf_counter() - t_w
                     tau = np.concatenate([self._tau_body, self._tau_joints])

@@ -60,6 +60,10 @@ SETS = ["--set", f"timing.control_period_s={PERIOD_S}"]
 #: control delay at its start, which a machine busy with other work can exceed; the figures it
 #: prints say how often that happened. The watchdog test runs in pure real time.
 WAIT = ["--answer-wait", "0.02"]
+#: ... and give the adapter a 0.2 s command timeout: a controller descheduled for more than the
+#: default 50 ms by a busy machine would otherwise have the adapter's watchdog zero the rig in
+#: the middle of a tracking test (the watchdog itself is tested at the default timeout).
+SLOW_WATCHDOG = ["--command-timeout", "0.2"]
 F_D = 5.0
 #: the tank scenario's steady force envelope, as the controller reports it (Telemetry lo/hi):
 #: f - f_d in (-0.5, +0.375) N once rho_f has decayed (t > 5 s: within 1 %)
@@ -240,6 +244,19 @@ class RigLoop:
         return np.genfromtxt(self.log, delimiter=",", names=True)
 
 
+def offline_force(duration_s: float) -> np.ndarray:
+    """The true force of `uvms run` for the rig loop's scenario (tank at PERIOD_S), per sample."""
+    from uvms.compose import plant_from_scenario
+    from uvms.loop import run_closed_loop
+    from uvms.runner import build_controller
+    from uvms.scenario import load_scenario, with_overrides
+
+    s = with_overrides(load_scenario("tank"), {"duration_s": duration_s, "timing.control_period_s": PERIOD_S})
+    rng = np.random.default_rng(s.seed)
+    ctrl = build_controller(s, plant_from_scenario(s, np.random.default_rng(s.seed)))
+    return run_closed_loop(plant_from_scenario(s, rng), ctrl, s, rng).columns["f_N"]
+
+
 def force_tracking(truth, t_from: float):
     t = np.array([m.t_s for m in truth])
     f = np.array([m.f_true_N for m in truth])
@@ -359,8 +376,12 @@ def test_adapter_publishes_state_on_odometry_in_our_frames(adapter_world):
     rig.put(cfg.topics.odometry, odo)
     assert wait_for(lambda: node.stats.odometry == 1)
     assert node.stats.withheld == 1 and not states
-    odos = [publish_sample(rig, cfg, k) for k in range(5)]
+    odos = []
+    for k in range(5):  # one cycle at a time (a burst would be conflated to its newest odometry)
+        odos.append(publish_sample(rig, cfg, k))
+        assert wait_for(lambda: node.stats.odometry == 2 + k)
     assert wait_for(lambda: len(states) == 5)
+    assert node.stats.conflated == 0
     assert [s.step for s in states] == list(range(5))
     # t_s: the stamp relative to the first State's, exact to the nanosecond (epoch stamps)
     assert [s.t_s for s in states] == pytest.approx([0.0, 0.002, 0.004, 0.006, 0.008], abs=1e-12)
@@ -381,6 +402,24 @@ def test_adapter_publishes_state_on_odometry_in_our_frames(adapter_world):
     assert wait_for(lambda: node.stats.bad.get(cfg.topics.odometry) == 1)
     time.sleep(0.05)
     assert len(states) == 5
+
+
+def test_adapter_behind_publishes_the_newest_odometry(adapter_world):
+    """A burst (a stalled adapter): every odometry is checked and counted, the newest always
+    becomes a State, older ones waiting behind it are passed over, the steps stay consecutive."""
+    cfg, node, rig, _cmd, states, _events = adapter_world
+    for k in range(30):
+        publish_sample(rig, cfg, k)
+    assert wait_for(lambda: node.stats.odometry == 30), (node.stats.odometry, node.stats.bad)
+    # the last State is the newest cycle's (joint 4 is 0.1 k in cycle k)
+    assert wait_for(lambda: states and states[-1].q_joints_rad[3] == pytest.approx(2.9))
+    time.sleep(0.05)
+    k0 = round(states[0].q_joints_rad[3] / 0.1)  # the first cycle that became a State: t_s = 0
+    assert [s.t_s for s in states] == pytest.approx([(round(s.q_joints_rad[3] / 0.1) - k0) * 0.002 for s in states],
+                                                    abs=1e-12)
+    assert node.stats.states + node.stats.conflated == 30 and len(states) == node.stats.states
+    assert [s.step for s in states] == list(range(len(states)))
+    assert node.stats.bad == {}
 
 
 def test_adapter_converts_commands_and_sends_zero_when_not_armed(adapter_world):
@@ -457,10 +496,13 @@ def test_adapter_watchdog_zeroes_the_rig_every_period_and_reports_it(adapter_wor
     zeros = [t for t, m in after if not np.any(m.data)]
     assert after and len(zeros) == len(after), "only zero efforts after the commands stopped"
     assert 0.04 < zeros[0] - t_last < 0.05 + 0.03, zeros[0] - t_last  # the 50 ms timeout, then a period
-    # once per period: one zero set per odometry arrival (the rig's clock), no more, no fewer
-    n_odo = sum(zeros[0] < t < zeros[-1] - 0.01 for t in sent)
-    n_zero = sum(zeros[0] < t < zeros[-1] - 0.01 for t in zeros)
-    assert n_odo > 40 and abs(n_zero - n_odo) <= 3, (n_zero, n_odo)
+    # once per period: a zero set after each odometry the adapter handles (the rig's clock; a
+    # worker that is behind handles several in one go and sends one), and from the backup timer
+    # while the odometry stalls; never more than one per 2 ms period
+    t0, t1 = zeros[0], zeros[-1] - 0.01
+    n_odo = sum(t0 < t < t1 for t in sent)
+    n_zero = sum(t0 < t < t1 for t in zeros)
+    assert n_odo > 40 and 0.5 * n_odo <= n_zero <= 1.2 * (t1 - t0) / 0.002, (n_zero, n_odo)
     assert node.period_s() == pytest.approx(0.002, rel=1e-9)  # measured from the stamps
     wd = [e for e in events if e.kind == "watchdog"][0]
     assert wd.source == "rig" and "no command" in wd.text and "zero efforts" in wd.text
@@ -546,7 +588,8 @@ def test_rig_loop_tracks_the_force(tmp_path):
     uvms controller: the true force settles on f_d = 5 N inside the steady envelope."""
     duration = 12.0
     odo_key = "tank/odometry"
-    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=duration, raw=(odo_key,), standin_sets=WAIT)
+    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=duration, raw=(odo_key,), standin_sets=WAIT,
+                   adapter_args=SLOW_WATCHDOG)
     col = loop.col
     try:
         outs = loop.finish()
@@ -568,7 +611,8 @@ def test_rig_loop_tracks_the_force(tmp_path):
     # controller (a State is withheld only when the joint state or force it would carry is older
     # than the input timeout: a stand-in stalled for 0.1 s by a busy machine)
     assert rg["bad"] == {} and rg["odometry"] == n
-    assert rg["states"] + rg["withheld"] == n and rg["withheld"] <= 0.01 * n
+    assert rg["states"] + rg["withheld"] + rg["conflated"] == n
+    assert rg["withheld"] + rg["conflated"] <= 0.01 * n
     assert rg["commands"] >= 0.9 * n
     assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
         [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:5]
@@ -578,6 +622,15 @@ def test_rig_loop_tracks_the_force(tmp_path):
     assert t.size > 0.9 * (duration - 6.0) / PERIOD_S
     assert e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
     assert abs(e.mean()) < 0.25 and np.sqrt(np.mean(e ** 2)) < 0.3, (e.mean(), np.sqrt(np.mean(e ** 2)))
+    # and it is the offline run's force (same scenario, period and seed: the adapter hands the
+    # controller what the plant measured, exactly), up to the samples whose answer came late
+    off = offline_force(duration)
+    f_bus = np.array([m.f_true_N for m in truth])
+    k_bus = np.array([m.seq for m in truth])
+    diff = np.abs(f_bus - off[k_bus])
+    late = k_bus * PERIOD_S >= 6.0
+    print(f"\nrig loop vs offline: max |f - f_offline| {diff.max():.2e} N overall, {diff[late].max():.2e} N after 6 s")
+    assert diff[late].max() < 0.05, diff[late].max()
     # the frames round-trip: the raw ENU odometry is metres from the panel; our State has the
     # vehicle about 0.45 m in front of it, and is exactly the adapter's conversion of that message
     by_t = {round(s.t_s / PERIOD_S): s for s in states}
@@ -607,7 +660,7 @@ def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
     duration = 10.0
     sensor = ["--set", "robot.force_sensor=wrist"]
     loop = RigLoop(tmp_path, cfg_path, duration_s=duration, standin_sets=sensor + WAIT, controller_sets=sensor,
-                   raw=("rov/thrusters/command",))
+                   raw=("rov/thrusters/command",), adapter_args=SLOW_WATCHDOG)
     col = loop.col
     try:
         outs = loop.finish()
@@ -619,8 +672,13 @@ def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
         loop.close()
     assert loop.standin.returncode == 0, outs["standin_err"]
     rg = summary(outs["rig"], "rig")
-    assert rg["bad"] == {} and rg["states"] == int(round(duration / PERIOD_S)) + 1
-    assert tel and all(m.controller_state == "armed" and not m.breach for m in tel)
+    st = summary(outs["standin"], "standin-rig")
+    print(f"\nstand-in: {st}\nadapter: {rg}")
+    n = int(round(duration / PERIOD_S)) + 1
+    assert rg["bad"] == {} and rg["odometry"] == n and rg["states"] + rg["withheld"] + rg["conflated"] == n
+    assert rg["withheld"] + rg["conflated"] <= 0.01 * n and rg["commands"] >= 0.9 * n
+    assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
+        [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:3]
     t, e = force_tracking(truth, 6.0)
     assert t.size > 0 and e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
     u = np.array([m.data for _, m in thr])
@@ -629,7 +687,7 @@ def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
 
 
 def test_garbage_on_rig_topics_is_counted_reported_and_the_loop_goes_on(tmp_path):
-    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=8.0, standin_sets=WAIT)
+    loop = RigLoop(tmp_path, STANDIN_CFG, duration_s=8.0, standin_sets=WAIT, adapter_args=SLOW_WATCHDOG)
     col = loop.col
     cfg = loop.cfg
     s = col.node.session
@@ -663,7 +721,8 @@ def test_garbage_on_rig_topics_is_counted_reported_and_the_loop_goes_on(tmp_path
     assert any("missing joint" in t for t in texts)  # the valid JointState without our joints
     # the loop went on: every sample became a State, the controller stayed armed without breach
     st = summary(outs["standin"], "standin-rig")
-    assert rg["states"] == st["samples"] and rg["withheld"] == 0
+    assert rg["odometry"] == st["samples"]
+    assert rg["states"] + rg["conflated"] + rg["withheld"] == st["samples"] and rg["withheld"] <= 0.01 * st["samples"]
     with col.lock:
         tel = list(col.got["telemetry"])
         truth = list(col.got["truth"])
@@ -698,11 +757,17 @@ def test_killing_the_controller_makes_the_adapter_zero_the_rig_within_the_timeou
     assert first_zero < timeout + 0.03, f"first zero efforts {first_zero * 1e3:.1f} ms after the kill"
     assert all(not np.any(m.data) for t, m in after if t > t_kill + timeout + 0.03)
     assert all(not np.any(ros_to_body_wrench(m, loop.cfg)) for t, m in wrench if t > t_kill + timeout + 0.03)
-    span = [t for t in zero_t if t > t_kill + 0.1]
-    rate = (len(span) - 1) / (span[-1] - span[0])
-    assert 300 < rate < 560, f"zero efforts at {rate:.0f} Hz, expected one per 2 ms period"
-    # what the stand-in rig applied: zero effort from then on (it has no watchdog of its own)
+    # once per period: one zero set per odometry sample the stand-in published (its clock)
     log = loop.standin_log()
+    t0, t1 = t_kill + 0.1, zero_t[-1] - 0.02
+    n_zero = sum(t0 < t < t1 for t in zero_t)
+    n_odo = int(np.sum((log["wall_s"] > t0) & (log["wall_s"] < t1)))
+    # (one after each odometry the adapter handles: a worker behind a busy machine handles
+    # several at once and sends one; more only from the backup timer while the odometry stalls;
+    # never more than one per period)
+    assert n_odo > 50 and 0.5 * n_odo <= n_zero <= 1.2 * (t1 - t0) / PERIOD_S, (n_zero, n_odo)
+    rate = n_zero / (t1 - t0)
+    # what the stand-in rig applied: zero effort from then on (it has no watchdog of its own)
     tau_cols = [c for c in log.dtype.names if c.startswith("tau_")]
     late = log[log["wall_s"] > t_kill + timeout + 2 * PERIOD_S + 0.03]
     assert late.size > 100
@@ -712,5 +777,5 @@ def test_killing_the_controller_makes_the_adapter_zero_the_rig_within_the_timeou
     rg = summary(outs["rig"], "rig")
     assert rg["watchdog_trips"] >= 1 and rg["watchdog_zero"] > 100
     print(f"\nrig watchdog: first zero efforts {first_zero * 1e3:.1f} ms after the controller's SIGKILL "
-          f"(timeout {timeout * 1e3:.0f} ms), then {rate:.0f} Hz")
+          f"(timeout {timeout * 1e3:.0f} ms), then {rate:.0f} Hz ({n_zero} zero sets for {n_odo} odometry samples)")
     no_leftovers(*loop.procs)
