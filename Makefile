@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test install clean
+.PHONY: run test install clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,7 +18,14 @@ run: $(STAMP)
 	$(VENV)/bin/uvms up --scenario paper-sim
 	$(VENV)/bin/uvms run --scenario paper-sim --out runs/paper-sim --report
 
-test: $(STAMP)
+# The browser tests drive Debian's chromium (browsers cannot be downloaded by Playwright here).
+system-deps:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium procps fonts-dejavu-core; \
+	  else echo "make test: the browser tests need Debian's chromium: sudo apt-get install chromium"; exit 1; fi; }
+
+test: $(STAMP) system-deps
 	$(PY) -m pytest -q
 
 clean:
