@@ -12,20 +12,16 @@ deliberate copy of those in ``sim/config.py`` (same error conventions, read by `
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import (
-    AfterValidator,
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Discriminator,
     Field,
     Tag,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 
 __all__ = [
     "ForceReferenceConfig",
@@ -46,115 +42,16 @@ __all__ = [
     "BreachAction",
 ]
 
-# --------------------------------------------------------------------------------------------
-# Shared validation helpers (a copy of sim/config.py's; see the module docstring).
-# --------------------------------------------------------------------------------------------
-
-
-def _num(x: float) -> str:
-    return format(float(x), "g")
-
-
-def _describe(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"boolean {str(v).lower()}"
-    if isinstance(v, int):
-        return f"integer {v}"
-    if isinstance(v, float):
-        return f"float {v!r}"
-    if isinstance(v, str):
-        return f'string "{v}"'
-    if isinstance(v, (list, tuple)):
-        text = repr(list(v))
-        return f"array {text if len(text) <= 60 else text[:57] + '...'}"
-    if isinstance(v, dict):
-        return "table {" + ", ".join(map(str, v)) + "}"
-    return f"{type(v).__name__} {v!r}"
-
-
-def _rule(message: str) -> PydanticCustomError:
-    return PydanticCustomError("uvms_rule", "{rule}", {"rule": message})
-
-
-def _rules(items: list[tuple[str, str]]) -> PydanticCustomError:
-    return PydanticCustomError(
-        "uvms_rules", "{summary}", {"rules": tuple(items), "summary": "; ".join(f"{p}: {m}" for p, m in items)}
-    )
-
-
-def _bounded(
-    *,
-    ge: float | None = None,
-    gt: float | None = None,
-    le: float | None = None,
-    lt: float | None = None,
-    abs_lt: float | None = None,
-    note: str = "",
-) -> Any:
-    if abs_lt is not None:
-        rule = f"|value| must be < {_num(abs_lt)}"
-    elif ge is not None and le is not None:
-        rule = f"must be between {_num(ge)} and {_num(le)}"
-    elif gt is not None:
-        rule = f"must be > {_num(gt)}"
-    elif ge is not None:
-        rule = f"must be >= {_num(ge)}"
-    else:
-        rule = "must be a finite number"
-    if note:
-        rule = f"{rule} ({note})"
-
-    def check(v: float) -> float:
-        ok = (
-            (ge is None or v >= ge)
-            and (gt is None or v > gt)
-            and (le is None or v <= le)
-            and (lt is None or v < lt)
-            and (abs_lt is None or abs(v) < abs_lt)
-        )
-        if not ok:
-            raise _rule(f"{rule}, got {v!r}")
-        return v
-
-    schema: dict[str, float] = {}
-    for key, bound in (("minimum", ge), ("exclusiveMinimum", gt), ("maximum", le), ("exclusiveMaximum", lt)):
-        if bound is not None:
-            schema[key] = bound
-    if abs_lt is not None:
-        schema.update(exclusiveMinimum=-abs_lt, exclusiveMaximum=abs_lt)
-    return Annotated[float, AfterValidator(check), Field(json_schema_extra=schema or None)]
-
-
-def _array(n: int | None, item: Any = float, *, min_items: int = 1, what: str = "numbers") -> Any:
-    def as_tuple(v: Any) -> Any:
-        if not isinstance(v, (list, tuple)):
-            shape = f"{n} {what}" if n is not None else what
-            raise _rule(f"expected an array of {shape}, got {_describe(v)}")
-        if n is not None and len(v) != n:
-            raise _rule(f"expected an array of {n} {what}, got {len(v)} item{'s' if len(v) != 1 else ''}")
-        if n is None and len(v) < min_items:
-            raise _rule(f"expected an array of at least {min_items} {what}, got {len(v)}")
-        return tuple(v)
-
-    typ = tuple[(item,) * n] if n is not None else tuple[item, ...]  # type: ignore[misc]
-    return Annotated[typ, BeforeValidator(as_tuple)]
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(
-        strict=True,
-        frozen=True,
-        extra="forbid",
-        allow_inf_nan=False,
-        use_attribute_docstrings=True,
-        validate_default=False,
-    )
-
-
-Finite = _bounded()
-Positive = _bounded(gt=0.0)
-NonNegative = _bounded(ge=0.0)
-Tilt = _bounded(abs_lt=math.pi / 2, note="roll-pitch-yaw angles; pitch +-pi/2 is the ZYX singularity")
+from uvms.bus.typed import (  # noqa: E402  (shared with sim.config, see bus/typed.py)
+    Finite,
+    NonNegative,
+    Positive,
+    Tilt,
+    _array,
+    _num,
+    _rules,
+    _Section,
+)
 
 
 def _auto_number_or_list(what: str) -> Any:
@@ -526,11 +423,12 @@ class ControllerConfig(_Section):
     """"auto" (the mode's own gain design) or a table { k = [6 numbers > 0], k_zeta = number > 0
     or [n numbers > 0] }. Default "auto"."""
 
-    force_filter_hz: Positive = 3.0  # type: ignore[valid-type]
+    force_filter_hz: Positive = 2.0  # type: ignore[valid-type]
     """Steady cut-off of the low-pass filter on the measured force before it enters the law, Hz;
     > 0 (hardened mode; the paper mode has no filters). While the force envelope is wide the
-    hardened law widens it as (rho_f / rho_f,min)^2 (docs/method.md). Default 3: the paper's 5 %
-    noise at 4 N filtered to 5 standard deviations inside table 4's 0.103 N upper margin."""
+    hardened law widens it as (rho_f / rho_f,min)^2 (docs/method.md). Default 2: the paper's 5 %
+    noise at 4 N filtered to 0.016 N, 6.5 standard deviations inside table 4's 0.103 N upper margin
+    (the law checks its envelope on the filtered force)."""
 
     velocity_filter_hz: Positive = 200.0  # type: ignore[valid-type]
     """Cut-off of the low-pass filter on the measured velocities, Hz; > 0 (hardened mode). Default

@@ -292,8 +292,8 @@ def test_hardened_settings_compose_the_extras_and_paper_mode_has_none():
     assert P.posture_gain == 0.5 and P.posture_target is None  # back to the posture at init
     assert P.joint_limit_gain == 0.0 and P.level_gain == 0.0  # the posture task replaces them
     assert P.vehicle_compensation == 1.0 and P.force_filter_schedule == 2.0
-    assert P.force_filter_hz == 3.0 and P.velocity_filter_hz == 200.0  # the [controller] defaults
-    assert P.force_base_lag_s == pytest.approx(d.tau1_s[0] - 1 / (2 * np.pi * 3.0))
+    assert P.force_filter_hz == 2.0 and P.velocity_filter_hz == 200.0  # the [controller] defaults
+    assert P.force_base_lag_s == pytest.approx(d.tau1_s[0] - 1 / (2 * np.pi * 2.0))
     assert P.force_rate_feedforward_mpN == pytest.approx(1 / bound)
     assert np.all(P.rho_zeta_inf >= [0.05] * 3 + [0.1] * 3 + [0.3] * 4)  # generous level-II floors
     sp = s.model_copy(update={"controller": s.controller.model_copy(update={"mode": "paper"})})
