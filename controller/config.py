@@ -6,8 +6,8 @@ Every model is frozen, rejects unknown keys and uses strict types (an integer is
 float is expected, nothing else is coerced). Arrays are tuples. Every field's docstring states its
 unit, range and default; range violations raise a message that names the rule.
 
-Nothing here imports the plant package (DESIGN section 1): the few validation helpers below are a
-deliberate copy of those in ``sim/config.py`` (same error conventions, read by ``uvms/scenario.py``).
+Nothing here imports the plant package (DESIGN section 1): the validation helpers are shared with
+``sim/config.py`` through ``uvms.bus.typed`` (same error conventions, read by ``uvms/scenario.py``).
 """
 
 from __future__ import annotations
