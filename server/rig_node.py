@@ -73,13 +73,17 @@ from .rig import (
     RigConfig,
     RigConfigError,
     RigMessageError,
+    arrays_to_joint_state,
     body_wrench_to_ros,
+    force_to_loadcells,
     joint_efforts_to_ros,
     joint_state_to_arrays,
     load_rig_config,
+    normal_force_to_wrench,
     odometry_to_vehicle,
     thrust_allocation,
     typestore_for,
+    vehicle_to_odometry,
     wrench_to_normal_force,
 )
 
@@ -122,6 +126,7 @@ class RigNodeStats:
     zero_commands: int = 0     #: of which zero efforts (not armed / disarmed / estop / bad)
     watchdog_zero: int = 0     #: zero efforts sent by the watchdog
     watchdog_trips: int = 0
+    inbox_overflow: int = 0    #: messages lost because the worker's inbox was full (10000 waiting)
     bad: collections.Counter = dataclasses.field(default_factory=collections.Counter)  #: per rig topic
     bus_bad: collections.Counter = dataclasses.field(default_factory=collections.Counter)  #: per bus topic
     events: list = dataclasses.field(default_factory=list)
@@ -138,7 +143,8 @@ class RigNodeStats:
             "conflated": self.conflated, "commands": self.commands,
             "conflated_commands": self.conflated_commands, "rig_commands": self.rig_commands,
             "zero_commands": self.zero_commands, "watchdog_zero": self.watchdog_zero,
-            "watchdog_trips": self.watchdog_trips, "bad": dict(self.bad), "bus_bad": dict(self.bus_bad),
+            "watchdog_trips": self.watchdog_trips, "inbox_overflow": self.inbox_overflow,
+            "bad": dict(self.bad), "bus_bad": dict(self.bus_bad),
             "latency_us": {"odometry_to_state": percentiles_us(self.state_s),
                            "command_to_rig": percentiles_us(self.command_s),
                            "odometry_to_rig_command": percentiles_us(self.loop_s)},
@@ -235,8 +241,6 @@ class RigNode:
         """Encode and decode one message of every type once: rosbags builds its (de)serialisers
         on first use, which would otherwise stall the first samples of the loop."""
         cfg, codec = self.cfg, self.codec
-        from .rig import arrays_to_joint_state, force_to_loadcells, normal_force_to_wrench, vehicle_to_odometry
-
         n = self.n_joints
         samples = {cfg.topics.odometry: vehicle_to_odometry(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6), cfg),
                    cfg.topics.joint_states: arrays_to_joint_state(np.zeros(n), np.zeros(n), cfg)}
@@ -318,7 +322,7 @@ class RigNode:
     def _hand_over(self, item: tuple) -> None:
         with self._inbox_cv:
             if len(self._inbox) == self._inbox.maxlen:
-                self.stats.bad["(adapter inbox overflow)"] += 1
+                self.stats.inbox_overflow += 1  # the oldest waiting message is lost
             self._inbox.append(item)
             self._inbox_cv.notify()
 

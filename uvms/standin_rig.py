@@ -59,7 +59,6 @@ from uvms.compose import plant_from_scenario
 from uvms.server.rig import (
     RigCodec,
     RigConfig,
-    RigMessageError,
     arrays_to_joint_state,
     force_to_loadcells,
     normal_force_to_wrench,
