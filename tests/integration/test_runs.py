@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvms.loop import envelope_violations
+from uvms.compose import plant_from_scenario
+from uvms.loop import envelope_violations, run_closed_loop
+from uvms.runner import build_controller
 from uvms.report import load_run_dir
 from uvms.scenario import load_scenario, loads_scenario
 
@@ -135,3 +137,21 @@ def test_literal_paper_mode_at_the_papers_sample_time_reports_its_breach(tmp_pat
     for name, v in cols.items():
         assert np.all(np.isfinite(v)), name
     assert "BREACH" in proc.stdout
+
+
+@pytest.mark.parametrize("name", ["paper-sim", "tank"])
+def test_hardened_built_ins_hold_the_papers_envelopes_for_their_whole_run(name):
+    """The acceptance of the method: 60 s with the paper's current and 5 % noise (paper-sim,
+    tables 1-4) or the tank's 5 N: the *true* force inside (f_min, f_max) and every true level-I
+    error strictly inside its envelope (eq. 11) at every control sample, contact never lost, no
+    breach. Checked on the logged data by the envelope checker."""
+    s = load_scenario(name)
+    rng = np.random.default_rng(s.seed)
+    plant = plant_from_scenario(s, rng)
+    run = run_closed_loop(plant, build_controller(s, plant), s, rng)
+    assert run.n_samples == int(round(s.duration_s / s.timing.control_period_s)) + 1
+    assert envelope_violations(run) == []
+    f = run.columns["f_N"]
+    assert np.all(f > s.performance.force_min_N) and np.all(f < s.performance.force_max_N)
+    assert not run.events, run.events
+    assert np.all(run.columns["breach"] == 0)
