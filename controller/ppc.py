@@ -32,6 +32,16 @@ J# = J^T (J J^T)^{-1}, no filters, no reference feed-forward (eq. 15 has none), 
     every t, not only once the envelopes have settled;
   * contact feed-forward J^T [f_filt n_s; 0] (the measured contact load of eq. 7, kinematics only).
 
+  Set by the design assistant (``design.ppc_params_from_settings``; off in a bare PPCParams):
+  * level-II integral action: a bounded load estimate d_hat -= T k_I e_zeta added to (24);
+  * vehicle-motion compensation: the arm's reference also cancels the tool motion of the vehicle's
+    measured velocity error, least squares with the force row first;
+  * a null-space posture task back to the posture at init, through its own projector
+    I - J#_W2 J with the vehicle cheap (it replaces the joint-limit and levelling tasks);
+  * an envelope-scheduled force filter fc_inf (rho_f / rho_f,min)^2 (capped) with the force gain
+    following its lag, and the force-rate feed-forward fdot_d / dPhi_bound.
+  docs/method.md, section 4, gives the reason for each.
+
 Null-space task (both modes, eq. 18): zeta_0 = [vehicle levelling, -k_jl grad H(q)] with the
 joint-limit cost H = 1/2 sum ((q_i - q_mid_i) / half_range_i)^2 (Liegeois), and, if the vehicle's
 roll and pitch are controlled DoFs, a levelling rate -k_level [phi, theta] on them.
