@@ -87,6 +87,8 @@ class ReferenceBody(BaseModel):
     force: dict[str, Any] | None = Field(None, description="{type: constant|sine|step, value_N, ...}; "
                                                            "default: the current force reference")
     orientation: dict[str, Any] | None = Field(None, description="{rpy_rad: [r, p, y]}; default: current")
+    from_tool: bool = Field(False, description="start at the tool's position when the request arrives: "
+                                               "prepended to points_m (waypoints), or as start_m (line)")
     by: str = Field("operator", max_length=64)
 
 
@@ -109,8 +111,20 @@ class PreviewAnswer(BaseModel):
 
 def _specs(console: ConsoleBus, body: ReferenceBody):
     """(force, path, orientation) specs of a body, validated by the bus contract (ValueError)."""
+    spec = dict(body.path)
+    if body.from_tool:
+        tr = console.truth
+        if tr is None:
+            raise ValueError("from_tool: no tool position from the plant yet")
+        here = [float(tr.p_world_tool_m[1]), float(tr.p_world_tool_m[2])]
+        if spec.get("type") == "waypoints":
+            spec["points_m"] = [here] + list(spec.get("points_m") or [])
+        elif spec.get("type") == "line":
+            spec["start_m"] = here
+        else:
+            raise ValueError("from_tool: only for waypoints and line paths")
     try:
-        path = msgspec.convert(body.path, PathReference)
+        path = msgspec.convert(spec, PathReference)
         force = (msgspec.convert(body.force, ForceReference) if body.force is not None
                  else console.reference.force)
         orient = (msgspec.convert(body.orientation, OrientationReference) if body.orientation is not None

@@ -309,7 +309,7 @@ class ConsoleBus:
         except Exception:
             log.exception("could not publish the operator event")
 
-    def send_op(self, op: str, by: str, wait_s: float = 1.5) -> dict:
+    def send_op(self, op: str, by: str, wait_s: float = 3.0) -> dict:
         """Publish an Ops; for controller ops wait for its audit verdict. Returns
         {"op", "accepted": bool | None, "text"}."""
         after = self.last_event_id()
@@ -327,7 +327,7 @@ class ConsoleBus:
         return {"op": op, "accepted": ": accepted" in ev["text"], "text": ev["text"]}
 
     def send_reference(self, force: ForceReference, path, orientation: OrientationReference | None,
-                       by: str, wait_s: float = 1.5) -> dict:
+                       by: str, wait_s: float = 3.0) -> dict:
         """Publish a Reference starting now (the latest source time); wait for the controller's
         verdict (its ``reference`` event). Returns {"accepted": bool | None, "text", "reference"}."""
         now = self.sim_time()

@@ -10,7 +10,7 @@ operator command (who, what, the controller's verdict) as a text log. A sidecar
 is still being written.
 
 A run starts with the first controller sample and ends when the plant is lost, when no sample
-has come for ``idle_end_s``, when the source time goes back (a new plant), or at close. Logging
+has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes back (a new plant), or at close. Logging
 is batched: the samples and 10 Hz 3D snapshots are buffered and sent with ``send_columns`` once a
 second (one ``rr.log`` per value costs ~35 us).
 """
@@ -265,7 +265,7 @@ class LiveRecorder:
     """Records the console's live runs into ``directory`` (see the module docstring)."""
 
     def __init__(self, console, directory: Path, *, flush_s: float = 1.0, snapshot_hz: float = 10.0,
-                 idle_end_s: float = 5.0):
+                 idle_end_s: float = 60.0):
         self.console = console
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)

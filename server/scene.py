@@ -66,7 +66,6 @@ class Scene:
         self._ref_drawn = None
         self.server.gui.configure_theme(control_width="small", dark_mode=False, show_logo=False,
                                         show_share_button=False)
-        self.server.gui.main_panel.minimize()  # the camera presets are one click away
         sc = self.server.scene
         sc.set_up_direction("-z")
         px = d.panel.x_m
@@ -105,6 +104,7 @@ class Scene:
                                      head_radius=0.015, head_length=0.03)
         sc.add_label("/current/label", "current", position=(0.0, 0.0, 0.0))
         self._gui()
+        self.server.gui.main_panel.minimize()  # the camera presets are one click away
         cam = self.server.initial_camera
         cam.position, cam.look_at = self._preset("side")
         self._thread = threading.Thread(target=self._run, name="console-scene", daemon=True)

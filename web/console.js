@@ -71,6 +71,10 @@ function mkPlot(el, series, bands, height) {
   };
   const data = [[], ...series.map(() => [])];
   const u = new uPlot(opts, data, el);
+  u._visible = true;
+  new IntersectionObserver((entries) => {  // draw only what is on screen (redrawing is the page's cost)
+    for (const e of entries) { u._visible = e.isIntersecting; if (u._visible) S.dirty = true; }
+  }).observe(el);
   new ResizeObserver(() => {  // follow the card's width
     const nw = Math.max(200, el.clientWidth - 10);
     if (Math.abs(nw - u.width) > 2) u.setSize({ width: nw, height: u.height });
@@ -135,13 +139,14 @@ function redraw() {
   const c = S.cols, w = windowed(c);
   if (!w) return;
   const t = w(c.t);
-  S.plots.force.setData([t, w(c.f), w(c.fd), w(c.flo), w(c.fhi), w(c.fmin), w(c.fmax), w(c.ff)]);
+  const set = (u, cols) => { if (u._visible) u.setData([t, ...cols()]); };
+  set(S.plots.force, () => [w(c.f), w(c.fd), w(c.flo), w(c.fhi), w(c.fmin), w(c.fmax), w(c.ff)]);
   const idx = { y: 1, z: 2, o1: 3, o2: 4, o3: 5 };
-  for (const k in idx) S.plots[k].setData([t, w(c.e[idx[k]]), w(c.lo[idx[k]]), w(c.hi[idx[k]])]);
-  S.plots.ef.setData([t, w(c.e[0]), w(c.lo[0]), w(c.hi[0])]);
-  S.plots.vel.forEach((p, i) => p.setData([t, w(c.ez[i]), w(c.rzn[i]), w(c.rzp[i])]));
-  S.plots.tau.setData([t, ...S.tauIdx.map((i) => w(c.tau[i])), w(c.p100), w(c.m100)]);
-  S.plots.thr.setData([t, ...c.thr.map((a) => w(a)), w(c.p100), w(c.m100)]);
+  for (const k in idx) set(S.plots[k], () => [w(c.e[idx[k]]), w(c.lo[idx[k]]), w(c.hi[idx[k]])]);
+  set(S.plots.ef, () => [w(c.e[0]), w(c.lo[0]), w(c.hi[0])]);
+  S.plots.vel.forEach((p, i) => set(p, () => [w(c.ez[i]), w(c.rzn[i]), w(c.rzp[i])]));
+  set(S.plots.tau, () => [...S.tauIdx.map((i) => w(c.tau[i])), w(c.p100), w(c.m100)]);
+  set(S.plots.thr, () => [...c.thr.map((a) => w(a)), w(c.p100), w(c.m100)]);
   $("plot-force").dataset.n = String(S.samples);
   $("plot-force").dataset.points = String(t.length);
 }
@@ -321,7 +326,13 @@ $("pause").addEventListener("click", () => op(S.paused ? "resume" : "pause"));
     raf = requestAnimationFrame(tick);
   };
   btn.addEventListener("pointerdown", (e) => { e.preventDefault(); t0 = performance.now(); tick(); });
-  for (const ev of ["pointerup", "pointerleave", "pointercancel"]) btn.addEventListener(ev, () => {
+  btn.addEventListener("pointerup", () => {
+    if (t0 === null) return;
+    const held = performance.now() - t0;  // a busy page may not have drawn the last ticks
+    stop();
+    if (held >= HOLD_MS) op("arm"); else result("ops-result", "warn", "arming needs a 1.5 s hold");
+  });
+  for (const ev of ["pointerleave", "pointercancel"]) btn.addEventListener(ev, () => {
     if (t0 !== null) result("ops-result", "warn", "arming needs a 1.5 s hold");
     stop();
   });
@@ -357,12 +368,13 @@ $("wp-clear").addEventListener("click", () => { setPoints([]); S.previewPts = nu
 function trajBody() {
   const type = $("traj-type").value;
   let path;
+  const fromTool = type === "waypoints" || (type === "line" && $("ln-from-tool").checked);
   if (type === "waypoints") path = { type, points_m: parsePoints(), speed_mps: num("wp-speed") };
   else if (type === "line") path = { type, start_m: [num("ln-sy"), num("ln-sz")], end_m: [num("ln-ey"), num("ln-ez")], period_s: num("ln-period") };
   else path = { type, amplitude_m: [num("sn-ay"), num("sn-az")], frequency_radps: [num("sn-wy"), num("sn-wz")] };
   const force = { type: $("f-type").value, value_N: num("f-value"), amplitude_N: num("f-amp"),
                   frequency_radps: num("f-freq"), step_N: num("f-step"), at_s: num("f-at") };
-  return { path, force, by: "browser" };
+  return { path, force, from_tool: fromTool, by: "browser" };
 }
 
 async function preview() {
@@ -405,8 +417,8 @@ document.addEventListener("keydown", (e) => {
   const d = { ArrowLeft: [-0.005, 0], ArrowRight: [0.005, 0], ArrowUp: [0, -0.005], ArrowDown: [0, 0.005] }[e.key];
   if (!d) return;
   e.preventDefault();
-  const a = [S.target[0], S.target[1]], b = [a[0] + d[0], a[1] + d[1]];
-  sendTraj({ path: { type: "waypoints", points_m: [a, b], speed_mps: 0.01 }, by: "browser (jog)" });
+  const b = [S.target[0] + d[0], S.target[1] + d[1]];
+  sendTraj({ path: { type: "waypoints", points_m: [b], speed_mps: 0.01 }, from_tool: true, by: "browser (jog)" });
 });
 
 // ------------------------------------------------------------------------------------------
@@ -448,7 +460,7 @@ function drawPanel() {
   };
   line(S.pathPts, "#2f6f2f", 2);
   line(S.previewPts, "#3d8bfd", 2, [5, 4]);
-  line(S.waypoints, "#e6a700", 1, [2, 3]);
+  line(S.tool && S.waypoints.length ? [[S.tool[1], S.tool[2]], ...S.waypoints] : S.waypoints, "#e6a700", 1, [2, 3]);
   S.waypoints.forEach((p) => dot(p, "#e6a700", 3.5));
   line(S.trail, "rgba(214,39,40,0.5)", 1.5);
   dot(S.target, "#2ca02c", 6);
@@ -465,7 +477,6 @@ $("panelmap").addEventListener("click", (e) => {
   const y = VIEW.cy + (px - cv.width / 2) / s, z = VIEW.cz + (py - cv.height / 2) / s;
   $("traj-type").value = "waypoints"; $("traj-type").dispatchEvent(new Event("change"));
   const pts = parsePoints();
-  if (!pts.length && S.tool) pts.push([S.tool[1], S.tool[2]]);
   pts.push([y, z]);
   setPoints(pts);
   preview();
@@ -481,9 +492,7 @@ function pickedIn(p) {
   S.pickedCount = p.points.length;
   if (first || !fresh.length) return;
   $("traj-type").value = "waypoints"; $("traj-type").dispatchEvent(new Event("change"));
-  const pts = parsePoints();
-  if (!pts.length && S.tool) pts.push([S.tool[1], S.tool[2]]);
-  setPoints(pts.concat(fresh));
+  setPoints(parsePoints().concat(fresh));
   preview();
 }
 
