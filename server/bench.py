@@ -1,0 +1,194 @@
+"""``uvms bench console``: the console's speed figures (issue 5), as a dict (the CLI prints JSON).
+
+One console (``python -m uvms.server``: uvicorn, viser, the live recorder) on a private loopback
+bus; then twice, with a fresh controller and a fresh real-time plant (its shipped watchdog):
+
+- ``without_clients``: no websocket client;
+- ``with_clients``: ``clients`` websocket clients on ``/ws/telemetry`` for the whole run, in their
+  own process (so that counting them does not load this one), each counting the frames and the
+  controller samples it receives.
+
+Figures: per client, frames/s and samples/s delivered (goal: 30 or more each), frames the
+server dropped for them (drop-oldest queues); for both runs, the real-time loop's deadline misses
+(a control sample that overran its period, as ``uvms bench bus`` counts them) and the samples the
+plant's watchdog had to make safe (goal: no more with the clients than without). Benchmarks
+measure; tests never assert times. The machine is shared: run it on a quiet one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import platform
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["bench_console", "swarm"]
+
+_PLANT = re.compile(r"plant: (\d+) samples, (\d+) safe, (\d+) commands, (\d+) deadline misses")
+
+
+async def _client(url: str, seconds: float, out: dict) -> None:
+    import websockets
+
+    frames = samples = nbytes = 0
+    t_first = None
+    async with websockets.connect(url, max_size=None) as ws:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            try:
+                msg = await asyncio.wait_for(ws.recv(), timeout=max(0.05, t_end - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            if t_first is None:
+                t_first = time.monotonic()
+            frames += 1
+            nbytes += len(msg)
+            samples += msg.count('{"t":')  # every sample is a dict whose first key is t
+        span = time.monotonic() - (t_first or time.monotonic())
+    out.update(frames=frames, samples=samples, bytes=nbytes, span_s=span)
+
+
+async def _swarm(url: str, n: int, seconds: float) -> list[dict]:
+    outs = [dict() for _ in range(n)]
+    await asyncio.gather(*[_client(f"{url}?name=bench{i}", seconds, outs[i]) for i in range(n)])
+    return outs
+
+
+def swarm(url: str, n: int, seconds: float) -> list[dict]:
+    """Run ``n`` telemetry clients for ``seconds``; their counts."""
+    return asyncio.run(_swarm(url, n, seconds))
+
+
+def _stats(xs: list[float]) -> dict:
+    xs = sorted(xs)
+    if not xs:
+        return {}
+    return {"min": round(xs[0], 1), "p50": round(xs[len(xs) // 2], 1), "max": round(xs[-1], 1)}
+
+
+def _free_port() -> int:
+    from uvms.bus.session import free_port
+
+    return free_port()
+
+
+def bench_console(description: dict | str, scenario: str = "paper-sim", clients: int = 20,
+                  seconds: float = 20.0, frame_hz: float = 50.0) -> dict:
+    """The console's figures (see the module docstring). ``description``: the composition root's
+    robot description (``uvms.nodes.console_description(scenario)``, a dict or its JSON);
+    ``scenario``: the name the controller and plant processes load."""
+    import httpx
+
+    exe = Path(sys.executable).with_name("uvms")
+    uvms = [str(exe)] if exe.exists() else [sys.executable, "-m", "uvms.cli"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    bus_port, http_port = _free_port(), _free_port()
+    ep = f"tcp/127.0.0.1:{bus_port}"
+    peer = ["--connect", ep, "--listen", "tcp/127.0.0.1:0"]
+    desc = description if isinstance(description, str) else json.dumps(description)
+    work = Path(tempfile.mkdtemp(prefix="uvms-bench-console-"))
+    url = f"http://127.0.0.1:{http_port}"
+    server = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", desc, "--port", str(http_port),
+                               "--recordings", str(work / "recordings"), "--frame-hz", str(frame_hz),
+                               "--listen", ep, "--connect", ep], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, text=True, cwd=work)
+    result: dict = {"bench": "console", "scenario": scenario, "clients": clients, "seconds": seconds,
+                    "frame_hz": frame_hz}
+    try:
+        line = server.stdout.readline()
+        if "uvms console:" not in line:
+            raise RuntimeError(f"the console did not start: {line!r}")
+        _wait(lambda: httpx.get(url + "/api/status", timeout=2).status_code == 200, 60)
+
+        def run(n_clients: int) -> dict:
+            ctrl = subprocess.Popen(uvms + ["controller", "--scenario", scenario, "--arm", *peer], env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            try:
+                _wait(lambda: httpx.get(url + "/api/status", timeout=2).json()["links"]["controller_alive"], 60)
+                plant = subprocess.Popen(uvms + ["sim", "--scenario", scenario, "--duration", repr(seconds), *peer],
+                                         env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                sw = None
+                if n_clients:
+                    sw = subprocess.Popen([sys.executable, "-m", "uvms.server.bench", "swarm",
+                                           url.replace("http", "ws") + "/ws/telemetry", str(n_clients),
+                                           repr(seconds)], env=env, stdout=subprocess.PIPE, text=True)
+                try:
+                    out, _ = plant.communicate(timeout=seconds + 120)
+                    status = httpx.get(url + "/api/status", timeout=5).json()
+                    per = json.loads(sw.communicate(timeout=60)[0]) if sw is not None else []
+                finally:
+                    for p in (plant, sw):
+                        if p is not None and p.poll() is None:
+                            p.kill()
+                            p.wait()
+                m = _PLANT.search(out or "")
+                if not m:
+                    raise RuntimeError(f"no plant summary in {out!r}")
+                steps, safe, cmds, misses = (int(x) for x in m.groups())
+                res = {"samples": steps, "deadline_misses": misses, "miss_fraction": round(misses / max(1, steps), 5),
+                       "safe_samples": safe, "commands": cmds}
+                if per:
+                    res["per_client"] = {
+                        "frames_hz": _stats([c["frames"] / c["span_s"] for c in per if c.get("span_s")]),
+                        "samples_hz": _stats([c["samples"] / c["span_s"] for c in per if c.get("span_s")]),
+                        "kbytes_per_s": _stats([c["bytes"] / c["span_s"] / 1e3 for c in per if c.get("span_s")]),
+                    }
+                    bench_clients = [c for c in status.get("clients", []) if c["name"].startswith("bench")]
+                    res["server_dropped_frames"] = sum(c["dropped"] for c in bench_clients)
+                return res
+            finally:
+                ctrl.send_signal(signal.SIGINT)
+                try:
+                    ctrl.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    ctrl.kill()
+                    ctrl.wait()
+
+        result["without_clients"] = run(0)
+        result["with_clients"] = run(clients)
+    finally:
+        if server.poll() is None:
+            server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+        shutil.rmtree(work, ignore_errors=True)
+    w, wo = result["with_clients"], result["without_clients"]
+    result["goals"] = {"per_client_frames_hz": 30.0, "misses_with_clients_at_most_without": True}
+    result["met"] = {"per_client_frames_hz": w.get("per_client", {}).get("frames_hz", {}).get("min", 0) >= 30.0,
+                     "misses_with_clients_at_most_without": w["deadline_misses"] <= wo["deadline_misses"]}
+    result["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    result["cpus"] = os.cpu_count()
+    result["python"] = platform.python_version()
+    return result
+
+
+def _wait(pred, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    last: Exception | None = None
+    while time.monotonic() < deadline:
+        try:
+            if pred():
+                return
+        except Exception as e:  # not up yet
+            last = e
+        time.sleep(0.2)
+    raise TimeoutError(f"not ready within {timeout_s} s ({last})")
+
+
+if __name__ == "__main__":  # the client swarm, in its own process
+    if len(sys.argv) == 5 and sys.argv[1] == "swarm":
+        print(json.dumps(swarm(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))))
+    else:
+        print("usage: python -m uvms.server.bench swarm WS_URL N SECONDS", file=sys.stderr)
+        sys.exit(2)
