@@ -622,8 +622,10 @@ def test_rig_loop_tracks_the_force(tmp_path):
     # state or force it would carry older than the input timeout: a stand-in stalled for 0.1 s)
     # and conflated (the adapter behind: only the newest waiting odometry is published); on a
     # quiet machine both are 0, at a load of 10 on this 2-core machine up to 4 % was conflated.
-    assert rg["bad"] == {} and rg["odometry"] == n
-    assert rg["states"] + rg["withheld"] + rg["conflated"] == n
+    # The adapter is stopped right after the stand-in's last sample: the tail still in flight (a
+    # few samples; up to 28 of 5,001 at a load of 10) may not have been taken when it stops.
+    assert rg["bad"] == {} and n - 50 <= rg["odometry"] <= n
+    assert rg["states"] + rg["withheld"] + rg["conflated"] == rg["odometry"]
     assert rg["withheld"] <= 0.01 * n and rg["states"] >= 0.8 * n
     assert rg["commands"] >= 0.8 * n
     assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
@@ -690,7 +692,8 @@ def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
     st = summary(outs["standin"], "standin-rig")
     print(f"\nstand-in: {st}\nadapter: {rg}")
     n = int(round(duration / PERIOD_S)) + 1
-    assert rg["bad"] == {} and rg["odometry"] == n and rg["states"] + rg["withheld"] + rg["conflated"] == n
+    assert rg["bad"] == {} and n - 50 <= rg["odometry"] <= n  # the in-flight tail at the stop
+    assert rg["states"] + rg["withheld"] + rg["conflated"] == rg["odometry"]
     assert rg["withheld"] <= 0.01 * n and rg["states"] >= 0.8 * n and rg["commands"] >= 0.8 * n
     assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
         [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:3]
