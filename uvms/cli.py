@@ -147,6 +147,15 @@ def _cmd_bench_bus(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_bench_console(args: argparse.Namespace) -> int:
+    s = _load(args.scenario)
+    from uvms.nodes import console_description
+    from uvms.server.bench import bench_console
+
+    _print_json(bench_console(console_description(s), s.name, clients=args.clients, seconds=args.seconds))
+    return EXIT_OK
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -183,6 +192,11 @@ def _add_bench(sub: Any) -> None:
     a.add_argument("--realtime-seconds", type=_positive_float, default=60.0, metavar="S",
                    help="length of the real-time run (default 60)")
     a.set_defaults(handler=_cmd_bench_bus)
+    a = kinds.add_parser("console", help="telemetry per websocket client (20 clients) and the loop's deadline misses with and without them (JSON)")
+    a.add_argument("--scenario", default="paper-sim", metavar="NAME", help="default: paper-sim")
+    a.add_argument("--clients", type=_positive_int, default=20, metavar="N", help="websocket clients (default 20)")
+    a.add_argument("--seconds", type=_positive_float, default=20.0, metavar="S", help="length of each phase (default 20)")
+    a.set_defaults(handler=_cmd_bench_console)
 
 
 # --------------------------------------------------------------------------------------------
