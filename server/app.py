@@ -337,6 +337,15 @@ def create_app(console: ConsoleBus, *, recordings_dir: Path | None = None, viser
             scene.set_reference(res["reference"])
         return out
 
+    # -- the 3D view's camera -------------------------------------------------------------------------
+
+    @app.post("/api/camera", summary="Move the 3D view's camera to a preset: side | panel | top | tool")
+    def post_camera(preset: Literal["side", "panel", "top", "tool"]) -> dict:
+        if scene is None:
+            raise HTTPException(404, "no 3D view (--no-3d)")
+        scene.set_camera(preset)
+        return {"preset": preset}
+
     # -- operations -----------------------------------------------------------------------------------
 
     @app.post("/api/ops", response_model=OpsAnswer,

@@ -14,7 +14,7 @@ the panel, z down: the viewer's up direction is ``-z``):
   force, on the panel), ``/preview`` (a previewed trajectory), ``/target`` (p_d(t)), ``/tool``
   (the true contact point), ``/force`` (the contact force arrow along -x, 0.4 m at f_max);
 - ``/current``: the water velocity, 1 m per m/s, from a point above the vehicle;
-- camera presets in viser's GUI panel (side, panel, top, tool).
+- camera presets (side, facing the panel, top, tool close-up), set from the page (/api/camera).
 """
 
 from __future__ import annotations
@@ -103,8 +103,6 @@ class Scene:
         self.current = sc.add_arrows("/current", np.zeros((1, 2, 3)), CURRENT, shaft_radius=0.006,
                                      head_radius=0.015, head_length=0.03)
         sc.add_label("/current/label", "current", position=(0.0, 0.0, 0.0))
-        self._gui()
-        self.server.gui.main_panel.minimize()  # the camera presets are one click away
         cam = self.server.initial_camera
         cam.position, cam.look_at = self._preset("side")
         self._thread = threading.Thread(target=self._run, name="console-scene", daemon=True)
@@ -153,18 +151,14 @@ class Scene:
             pos, look = mid + np.array([-0.3, -0.9, -0.35]), mid
         return tuple(float(x) for x in pos), tuple(float(x) for x in look)
 
-    def _gui(self) -> None:
-        gui = self.server.gui
-        with gui.add_folder("Camera"):
-            for name, label in (("side", "Side"), ("panel", "Facing the panel"), ("top", "Top"),
-                                ("tool", "Tool close-up")):
-                b = gui.add_button(label)
-                b.on_click(lambda ev, name=name: self.set_camera(name))
-        with gui.add_folder("Waypoints"):
-            gui.add_markdown("Click the panel to pick waypoints; the console's trajectory form receives them.")
-            gui.add_button("Clear picked").on_click(lambda ev: self.clear_picked())
+    #: camera presets (the page's buttons call /api/camera; viser's own panel stays empty so that
+    #: it does not cover a small 3D view)
+    PRESETS = ("side", "panel", "top", "tool")
 
     def set_camera(self, name: str) -> None:
+        """Move every viewer's camera to preset ``name`` (one of PRESETS)."""
+        if name not in self.PRESETS:
+            raise ValueError(f"unknown camera preset {name!r} ({', '.join(self.PRESETS)})")
         pos, look = self._preset(name)
         for client in self.server.get_clients().values():
             with client.atomic():

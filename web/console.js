@@ -397,6 +397,8 @@ async function sendTraj(body) {
 }
 
 $("traj-preview").addEventListener("click", preview);
+document.querySelectorAll("[data-cam]").forEach((b) => b.addEventListener("click", () =>
+  api("POST", `/api/camera?preset=${b.dataset.cam}`)));
 $("traj-send").addEventListener("click", () => sendTraj());
 
 async function loadReference() {

@@ -140,7 +140,7 @@ def test_the_force_plot_updates(system, page):
     n0 = int(page.locator("#plot-force").get_attribute("data-n") or 0)
     s0 = js(page, "window.uvms.samples")
     wait_js(page, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", 40, "the force plot's data grows")
-    assert js(page, "window.uvms.samples") > s0 + 20
+    wait_js(page, f"window.uvms.samples > {s0 + 20}", 40, "samples keep arriving")
     pts = int(page.locator("#plot-force").get_attribute("data-points"))
     assert 0 < pts <= 2400  # a bounded window
     t = js(page, "window.uvms.cols.t.slice(-50)")

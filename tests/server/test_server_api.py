@@ -220,6 +220,8 @@ def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
 
     got = asyncio.run(talk())
     assert all(isinstance(m, bytes) and m for m in got)  # viser's binary scene messages
+    assert system.post("/api/camera?preset=tool", {}).status_code == 200
+    assert system.post("/api/camera?preset=selfie", {}).status_code == 422
 
 
 def test_the_live_run_is_recorded_with_the_offline_blueprint_and_the_operator_commands(system):

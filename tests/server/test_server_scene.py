@@ -62,3 +62,10 @@ def test_a_click_on_the_panel_picks_a_waypoint(scene):
 
 def test_viser_listens_on_loopback_only(scene):
     assert scene.server.get_host() == "127.0.0.1" and scene.port > 0
+
+
+def test_camera_presets(scene):
+    for name in scene.PRESETS:
+        scene.set_camera(name)  # no client connected: nothing to move, no error
+    with pytest.raises(ValueError, match="unknown camera preset"):
+        scene.set_camera("selfie")
