@@ -42,7 +42,7 @@ def _describe(v: Any) -> str:
         return f"array {text if len(text) <= 60 else text[:57] + '...'}"
     if isinstance(v, dict):
         return "table {" + ", ".join(map(str, v)) + "}"
-    return f"{type(v).__name__} {v!r}"
+    return f"{type(v).__name__} {v}"
 
 
 def _rule(message: str) -> PydanticCustomError:

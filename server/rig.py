@@ -40,6 +40,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 from rosbags.typesys import Stores, get_typestore
+from uvms.bus.typed import _describe  # one wording of 'got ...' for every config error
 
 __all__ = [
     # errors
@@ -158,23 +159,6 @@ def _rules(items: list[tuple[str, str]]) -> PydanticCustomError:
     return PydanticCustomError(
         "uvms_rules", "{summary}", {"rules": tuple(items), "summary": "; ".join(f"{p}: {m}" for p, m in items)}
     )
-
-
-def _describe(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"boolean {str(v).lower()}"
-    if isinstance(v, int):
-        return f"integer {v}"
-    if isinstance(v, float):
-        return f"float {v!r}"
-    if isinstance(v, str):
-        return f'string "{v}"'
-    if isinstance(v, (list, tuple)):
-        text = repr(list(v))
-        return f"array {text if len(text) <= 60 else text[:57] + '...'}"
-    if isinstance(v, dict):
-        return "table {" + ", ".join(map(str, v)) + "}"
-    return f"{type(v).__name__} {v!r}"
 
 
 def _array(n: int | None = None, *, min_items: int = 0, max_items: int | None = None, what: str = "numbers") -> Any:

@@ -46,6 +46,7 @@ from uvms.sim.config import (
     RobotConfig,
     TimingConfig,
 )
+from uvms.bus.typed import _describe  # one wording of 'got ...' for every config error
 
 __all__ = [
     "ScenarioError",
@@ -237,23 +238,6 @@ class Scenario(BaseModel):
 # --------------------------------------------------------------------------------------------
 # Turning pydantic's errors into "key.path: rule" lines
 # --------------------------------------------------------------------------------------------
-
-
-def _describe(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"boolean {str(v).lower()}"
-    if isinstance(v, int):
-        return f"integer {v}"
-    if isinstance(v, float):
-        return f"float {v!r}"
-    if isinstance(v, str):
-        return f'string "{v}"'
-    if isinstance(v, (list, tuple)):
-        text = repr(list(v))
-        return f"array {text if len(text) <= 60 else text[:57] + '...'}"
-    if isinstance(v, dict):
-        return "table {" + ", ".join(map(str, v)) + "}"
-    return f"{type(v).__name__} {v}"
 
 
 def _unwrap(ann: Any) -> tuple[Any, list[Any]]:

@@ -137,7 +137,8 @@ def same_rotation(q1, q2, tol=1e-12) -> bool:
 # --------------------------------------------------------------------------------------------
 
 
-def test_rig_module_imports_only_numpy_pydantic_rosbags_and_stdlib():
+def test_rig_module_imports_only_numpy_pydantic_rosbags_the_bus_and_stdlib():
+    """The house rule: server/ imports the bus, never the plant or the controller."""
     tree = ast.parse((REPO / "server" / "rig.py").read_text())
     roots = set()
     for node in ast.walk(tree):
@@ -145,7 +146,11 @@ def test_rig_module_imports_only_numpy_pydantic_rosbags_and_stdlib():
             roots.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             assert node.level == 0, "no relative imports in server/rig.py"
-            roots.add((node.module or "").split(".")[0])
+            mod = node.module or ""
+            if mod.startswith("uvms."):
+                assert mod.startswith("uvms.bus"), f"server/rig.py may import uvms.bus only, not {mod}"
+                continue
+            roots.add(mod.split(".")[0])
     allowed = {"numpy", "pydantic", "pydantic_core", "rosbags", "__future__"} | set(sys.stdlib_module_names)
     assert roots, "the AST walk found no imports at all"
     assert roots <= allowed, sorted(roots - allowed)
