@@ -10,7 +10,8 @@ operator command (who, what, the controller's verdict) as a text log. A sidecar
 is still being written.
 
 A run starts with the first controller sample and ends when the plant is lost, when no sample
-has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes back (a new plant), or at close. Logging
+has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes back
+(a new plant), or at close. Logging
 is batched: the samples and 10 Hz 3D snapshots are buffered and sent with ``send_columns`` once a
 second (one ``rr.log`` per value costs ~35 us).
 """

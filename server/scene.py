@@ -103,6 +103,7 @@ class Scene:
         self.current = sc.add_arrows("/current", np.zeros((1, 2, 3)), CURRENT, shaft_radius=0.006,
                                      head_radius=0.015, head_length=0.03)
         sc.add_label("/current/label", "current", position=(0.0, 0.0, 0.0))
+        self.server.gui.main_panel.minimize()  # viser's own panel: a bar, not over the view
         cam = self.server.initial_camera
         cam.position, cam.look_at = self._preset("side")
         self._thread = threading.Thread(target=self._run, name="console-scene", daemon=True)
