@@ -20,10 +20,10 @@ run: $(STAMP)
 
 # The browser tests drive Debian's chromium (browsers cannot be downloaded by Playwright here).
 system-deps:
-	@command -v chromium >/dev/null 2>&1 || { \
+	@{ command -v chromium && command -v openssl; } >/dev/null 2>&1 || { \
 	  if [ "$$(id -u)" = 0 ]; then DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
-	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium procps fonts-dejavu-core; \
-	  else echo "make test: the browser tests need Debian's chromium: sudo apt-get install chromium"; exit 1; fi; }
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium openssl procps fonts-dejavu-core; \
+	  else echo "make test: the browser and TLS tests need Debian's chromium and openssl: sudo apt-get install chromium openssl"; exit 1; fi; }
 
 test: $(STAMP) system-deps
 	$(PY) -m pytest -q

@@ -28,7 +28,8 @@ ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsaf
         "--disable-background-networking", "--disable-component-update", "--no-first-run", "--disable-sync"]
 ARTIFACTS = ROOT / "test-artifacts"
 
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
+# Outside CI a machine without chromium skips these; in CI (CI=true) a missing browser must fail.
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
                                 reason=f"no chromium at {CHROMIUM} (apt-get install -y chromium)")
 
 

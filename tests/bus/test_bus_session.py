@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -514,7 +515,8 @@ def test_an_unclosed_node_does_not_keep_the_interpreter_alive(port):
 # multi-host shapes: the docs' TLS + user/password configuration, exercised for real
 
 
-@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make test certificates")
+@pytest.mark.skipif(shutil.which("openssl") is None and not os.environ.get("CI"),
+                    reason="needs openssl to make test certificates (in CI a missing openssl fails)")
 def test_tls_and_user_password_config_files(tmp_path):
     port = free_port()
     d = tmp_path
