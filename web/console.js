@@ -325,10 +325,12 @@ $("pause").addEventListener("click", () => op(S.paused ? "resume" : "pause"));
     if (k >= 1) { stop(); op("arm"); return; }
     raf = requestAnimationFrame(tick);
   };
-  btn.addEventListener("pointerdown", (e) => { e.preventDefault(); t0 = performance.now(); tick(); });
-  btn.addEventListener("pointerup", () => {
+  // the hold is measured between the events' own time stamps: a busy page may handle them late
+  // and may not draw every animation frame in between
+  btn.addEventListener("pointerdown", (e) => { e.preventDefault(); t0 = e.timeStamp; tick(); });
+  btn.addEventListener("pointerup", (e) => {
     if (t0 === null) return;
-    const held = performance.now() - t0;  // a busy page may not have drawn the last ticks
+    const held = e.timeStamp - t0;
     stop();
     if (held >= HOLD_MS) op("arm"); else result("ops-result", "warn", "arming needs a 1.5 s hold");
   });

@@ -239,7 +239,7 @@ def test_arming_needs_a_hold(system, page):
     arms = [e for e in system.get("/api/events?limit=500").json() if "arm by browser" in e["text"]
             and not e["text"].startswith("disarm")]
     assert len(arms) == n_before and system.status()["controller_state"] != "armed"
-    hold(page, "#arm", 2.0)
+    hold(page, "#arm", 2.5)
     text = ops_result(page, "arm by browser:")
     assert "accepted" in text or "refused (" in text, text
     arms = [e for e in system.get("/api/events?limit=500").json() if e["kind"] == "audit"
@@ -256,7 +256,7 @@ def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
     assert max(abs(x) for x in u) < 1.0  # % of the rating: the thrusters spun down
     shot(page, "estop-latched.png")
     # still latched: arming is refused until reset
-    hold(page, "#arm", 2.0)
+    hold(page, "#arm", 2.5)
     assert "reset" in ops_result(page, "refused")
     assert "LATCHED" in page.locator("#estop").inner_text()
     page.click("#reset")
