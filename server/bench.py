@@ -67,6 +67,15 @@ def swarm(url: str, n: int, seconds: float) -> list[dict]:
     return asyncio.run(_swarm(url, n, seconds))
 
 
+def _background() -> None:
+    """Run this (child) process only when the CPU is otherwise idle: the bench's clients stand in
+    for browsers on other machines and must not take the control loop's CPU here."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+
+
 def _stats(xs: list[float]) -> dict:
     xs = sorted(xs)
     if not xs:
@@ -119,7 +128,10 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                 if n_clients:
                     sw = subprocess.Popen([sys.executable, "-m", "uvms.server.bench", "swarm",
                                            url.replace("http", "ws") + "/ws/telemetry", str(n_clients),
-                                           repr(seconds)], env=env, stdout=subprocess.PIPE, text=True)
+                                           repr(seconds)], env=env, stdout=subprocess.PIPE, text=True,
+                                          # the clients stand in for browsers on other machines: on
+                                          # this one they must not take the loop's CPU
+                                          preexec_fn=_background)
                 try:
                     out, _ = plant.communicate(timeout=seconds + 120)
                     status = httpx.get(url + "/api/status", timeout=5).json()

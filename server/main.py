@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import socket
 import sys
 from pathlib import Path
@@ -109,9 +110,15 @@ def main(argv=None) -> int:
     p.add_argument("--no-record", action="store_true", help="do not record live runs")
     p.add_argument("--no-3d", action="store_true", help="no viser 3D view")
     p.add_argument("--frame-hz", type=float, default=50.0, help="telemetry frames per second (default 50)")
+    p.add_argument("--nice", type=int, default=10, metavar="N",
+                   help="lower this process's CPU priority by N (default 10): on a shared machine the "
+                        "console yields to the real-time plant and controller; 0 keeps it")
     add_bus_arguments(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    if args.nice > 0:
+        # the console is a best-effort consumer of telemetry: the control loop must not wait on it
+        os.nice(args.nice)
     try:
         desc = load_description(args.description)
         bus = bus_config_from_args(args)
