@@ -14,6 +14,7 @@ key                                payload                              pattern
 ``uvms/@v1/<robot>/reference``     Reference (server / operator)        put / subscribe
 ``uvms/@v1/<robot>/params``        ParamsRequest -> ParamsReply         query / queryable
 ``uvms/@v1/<robot>/ops``           Ops (server / operator)              put / subscribe
+``uvms/@v1/<robot>/pilot``         Pilot (server, 5 Hz)                 put / subscribe
 ``uvms/@v1/<robot>/events``        Event (anyone)                       put / subscribe
 ``uvms/@v1/<robot>/alive/<role>``  liveliness token (no payload)        token / liveliness sub
 =================================  ===================================  =======================
@@ -27,6 +28,7 @@ from .messages import (
     Ops,
     ParamsReply,
     ParamsRequest,
+    Pilot,
     Reference,
     State,
     Telemetry,
@@ -57,7 +59,7 @@ __all__ = [
 PREFIX = "uvms/@v1"
 
 #: The topics under ``uvms/@v1/<robot>/``.
-TOPICS = ("state", "command", "telemetry", "truth", "reference", "params", "ops", "events")
+TOPICS = ("state", "command", "telemetry", "truth", "reference", "params", "ops", "pilot", "events")
 
 #: The roles that declare liveliness tokens ``uvms/@v1/<robot>/alive/<role>``.
 ROLES = ("plant", "rig", "controller", "server")
@@ -71,6 +73,7 @@ TOPIC_TYPES: dict[str, type] = {
     "reference": Reference,
     "params": ParamsRequest,
     "ops": Ops,
+    "pilot": Pilot,
     "events": Event,
 }
 

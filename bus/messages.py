@@ -66,6 +66,7 @@ __all__ = [
     "ParamsRequest",
     "ParamsReply",
     "Ops",
+    "Pilot",
     "Event",
     "Message",
     "MESSAGE_TYPES",
@@ -517,9 +518,33 @@ class Ops(_Message, tag="ops", kw_only=True):
     op: Literal["arm", "disarm", "estop", "reset", "pause", "resume"]
     #: Who asked (operator name or process), for the audit log.
     by: ShortText
+    #: The pilot lease the op was sent under (the server fills it for every op of a pilot; see
+    #: Pilot), "" for none. An "arm" with a lease binds the armed state to the Pilot stream.
+    lease: ShortText = ""
 
     def __post_init__(self) -> None:
         validate_header(self)
+
+
+class Pilot(_Message, tag="pilot", kw_only=True):
+    """Who holds control of the robot, published by the console server at 5 Hz, always, on
+    ``uvms/@v1/<robot>/pilot`` (``holder`` and ``lease`` empty when nobody holds it). A controller
+    armed under a lease stays armed only while this stream is fresh and names a holder."""
+
+    #: The user holding the pilot lease, "" = nobody.
+    holder: ShortText
+    #: The lease id, "" = nobody (empty exactly when holder is empty).
+    lease: ShortText
+    #: Time to live, s; >= 0: the lease expires this long after t_s unless renewed.
+    ttl_s: NonNegative
+
+    def __post_init__(self) -> None:
+        validate_header(self)
+        if (self.holder == "") != (self.lease == ""):
+            raise ValueError(
+                f"Pilot.lease: holder and lease are both empty (nobody) or both set, got holder "
+                f"{self.holder!r} and lease {self.lease!r}"
+            )
 
 
 class Event(_Message, tag="event", kw_only=True):
@@ -540,10 +565,11 @@ class Event(_Message, tag="event", kw_only=True):
         validate_header(self)
 
 
-Message = Union[State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Event]
+Message = Union[State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Pilot, Event]
 """Any bus message (the codec's tagged union)."""
 
-MESSAGE_TYPES: tuple[type, ...] = (State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Event)
+MESSAGE_TYPES: tuple[type, ...] = (State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Pilot,
+                                   Event)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from uvms.bus.messages import (
     OrientationReference,
     ParamsReply,
     ParamsRequest,
+    Pilot,
     Reference,
     SinePath,
     State,
@@ -238,7 +239,15 @@ def params_replies(draw):
 
 @st.composite
 def opses(draw):
-    return Ops(**draw(header), op=draw(st.sampled_from(["arm", "disarm", "estop", "reset", "pause", "resume"])), by=draw(text))
+    return Ops(**draw(header), op=draw(st.sampled_from(["arm", "disarm", "estop", "reset", "pause", "resume"])), by=draw(text),
+               lease=draw(text))
+
+
+@st.composite
+def pilots(draw):
+    holder = draw(text)
+    lease = draw(text.filter(bool)) if holder else ""
+    return Pilot(**draw(header), holder=holder, lease=lease, ttl_s=draw(nonneg))
 
 
 @st.composite
@@ -249,5 +258,6 @@ def events(draw):
 
 STRATEGIES = {
     State: states(), Command: commands(), Telemetry: telemetries(), Truth: truths(), Reference: references(),
-    ParamsRequest: params_requests(), ParamsReply: params_replies(), Ops: opses(), Event: events(),
+    ParamsRequest: params_requests(), ParamsReply: params_replies(), Ops: opses(), Pilot: pilots(),
+    Event: events(),
 }

@@ -22,7 +22,7 @@ MESSAGES_PY = Path(M.__file__)
 
 def test_every_message_type_has_a_strategy():
     assert set(STRATEGIES) == set(M.MESSAGE_TYPES)
-    assert len(M.MESSAGE_TYPES) == 9
+    assert len(M.MESSAGE_TYPES) == 10
 
 
 @pytest.mark.parametrize("msg_type", M.MESSAGE_TYPES, ids=lambda t: t.__name__)
@@ -129,6 +129,24 @@ def test_message_rules():
         M.OrientationReference(rpy_rad=(0.0, math.pi / 2, 0.0))
     with pytest.raises(ValueError, match="period_s: must be > 0"):
         M.LinePath(period_s=0.0)
+
+
+def test_pilot_and_ops_lease_rules():
+    nobody = M.Pilot(robot="r", t_s=1.0, holder="", lease="", ttl_s=0.0)
+    assert decode(encode(nobody), M.Pilot) == nobody
+    alice = M.Pilot(robot="r", t_s=1.0, holder="alice", lease="L-1", ttl_s=3.0)
+    assert decode(encode(alice)).holder == "alice"
+    with pytest.raises(ValueError, match="Pilot.lease: holder and lease are both empty"):
+        M.Pilot(robot="r", t_s=0.0, holder="alice", lease="", ttl_s=3.0)
+    with pytest.raises(ValueError, match="Pilot.lease"):
+        M.Pilot(robot="r", t_s=0.0, holder="", lease="L-1", ttl_s=3.0)
+    bad = msgspec.msgpack.encode({"msg": "pilot", "v": 1, "robot": "r", "t_s": 0.0, "holder": "a", "lease": "L",
+                                  "ttl_s": -1.0})
+    with pytest.raises(BadMessage, match="ttl_s"):
+        decode(bad, M.Pilot)
+    assert M.Ops(robot="r", t_s=0.0, op="arm", by="alice").lease == ""  # bus tools send no lease
+    raw = msgspec.msgpack.decode(encode(M.Ops(robot="r", t_s=0.0, op="arm", by="alice", lease="L-1")))
+    assert raw["lease"] == "L-1"
 
 
 def test_path_specs_read_like_the_scenario():

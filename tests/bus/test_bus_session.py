@@ -280,7 +280,8 @@ def test_every_pubsub_topic_round_trips(pair):
         "truth": M.Truth(robot="uvms", t_s=0.0, f_true_N=1.0, p_world_tool_m=(0.0, 0.0, 0.0), e_true=(0.0,) * 6,
                          u_thrust_N=(0.0,) * 8, current_world_mps=(0.1, 0.0, 0.0)),
         "reference": M.Reference(robot="uvms", t_s=0.0, path=M.LinePath()),
-        "ops": M.Ops(robot="uvms", t_s=0.0, op="estop", by="pilot"),
+        "ops": M.Ops(robot="uvms", t_s=0.0, op="estop", by="pilot", lease="L-7"),
+        "pilot": M.Pilot(robot="uvms", t_s=0.0, holder="alice", lease="L-7", ttl_s=3.0),
         "events": M.Event(robot="uvms", t_s=0.0, kind="watchdog", severity="alarm", text="commands stale", source="plant"),
     }
     got: dict[str, list] = {t: [] for t in msgs}
