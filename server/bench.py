@@ -90,10 +90,12 @@ def _free_port() -> int:
 
 
 def bench_console(description: dict | str, scenario: str = "paper-sim", clients: int = 20,
-                  seconds: float = 20.0, frame_hz: float = 50.0) -> dict:
+                  seconds: float = 20.0, frame_hz: float = 50.0, rounds: int = 2) -> dict:
     """The console's figures (see the module docstring). ``description``: the composition root's
     robot description (``uvms.nodes.console_description(scenario)``, a dict or its JSON);
-    ``scenario``: the name the controller and plant processes load."""
+    ``scenario``: the name the controller and plant processes load; ``rounds``: pairs of phases,
+    run in the order without, with, with, without, ... so that a drift of the machine's other
+    load weighs on both sides alike (each phase lasts ``seconds``)."""
     import httpx
 
     exe = Path(sys.executable).with_name("uvms")
@@ -164,8 +166,13 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                     ctrl.kill()
                     ctrl.wait()
 
-        result["without_clients"] = run(0)
-        result["with_clients"] = run(clients)
+        phases = []
+        for i in range(max(1, rounds)):
+            for n in ((0, clients) if i % 2 == 0 else (clients, 0)):
+                phases.append({"clients": n, **run(n)})
+        result["phases"] = phases
+        result["without_clients"] = _pooled([p for p in phases if not p["clients"]])
+        result["with_clients"] = _pooled([p for p in phases if p["clients"]])
     finally:
         if server.poll() is None:
             server.send_signal(signal.SIGINT)
@@ -183,6 +190,20 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
     result["cpus"] = os.cpu_count()
     result["python"] = platform.python_version()
     return result
+
+
+def _pooled(phases: list[dict]) -> dict:
+    """The phases of one kind added up (miss fraction over all their samples); the per-client
+    figures are the worst and median over every client of every phase."""
+    out = {k: sum(p[k] for p in phases) for k in ("samples", "deadline_misses", "safe_samples", "commands")}
+    out["miss_fraction"] = round(out["deadline_misses"] / max(1, out["samples"]), 5)
+    out["phases"] = len(phases)
+    per = [p["per_client"] for p in phases if "per_client" in p]
+    if per:
+        out["per_client"] = {k: {"min": min(q[k]["min"] for q in per), "p50": sorted(q[k]["p50"] for q in per)[len(per) // 2],
+                                 "max": max(q[k]["max"] for q in per)} for k in per[0]}
+        out["server_dropped_frames"] = sum(p.get("server_dropped_frames", 0) for p in phases)
+    return out
 
 
 def _wait(pred, timeout_s: float) -> None:

@@ -152,7 +152,8 @@ def _cmd_bench_console(args: argparse.Namespace) -> int:
     from uvms.nodes import console_description
     from uvms.server.bench import bench_console
 
-    _print_json(bench_console(console_description(s), s.name, clients=args.clients, seconds=args.seconds))
+    _print_json(bench_console(console_description(s), s.name, clients=args.clients, seconds=args.seconds,
+                             rounds=args.rounds))
     return EXIT_OK
 
 
@@ -196,6 +197,8 @@ def _add_bench(sub: Any) -> None:
     a.add_argument("--scenario", default="paper-sim", metavar="NAME", help="default: paper-sim")
     a.add_argument("--clients", type=_positive_int, default=20, metavar="N", help="websocket clients (default 20)")
     a.add_argument("--seconds", type=_positive_float, default=20.0, metavar="S", help="length of each phase (default 20)")
+    a.add_argument("--rounds", type=_positive_int, default=2, metavar="N",
+                   help="pairs of phases, run without/with, with/without, ... (default 2)")
     a.set_defaults(handler=_cmd_bench_console)
 
 
