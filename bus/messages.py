@@ -58,6 +58,7 @@ __all__ = [
     "SinePath",
     "LinePath",
     "WaypointsPath",
+    "CirclePath",
     "PathReference",
     "OrientationReference",
     "Reference",
@@ -354,7 +355,7 @@ class _PathSpec(_Spec, kw_only=True):
 
     @property
     def type(self) -> str:
-        """The path family ("sine" | "line" | "waypoints"), as in the scenario file."""
+        """The path family ("sine" | "line" | "waypoints" | "circle"), as in the scenario file."""
         return self.__struct_config__.tag  # type: ignore[return-value]
 
 
@@ -429,8 +430,34 @@ class WaypointsPath(_PathSpec, tag="waypoints", tag_field="type", kw_only=True):
             raise ValueError(f"WaypointsPath.speed_mps: must be > 0, got {self.speed_mps!r}")
 
 
-PathReference = Union[SinePath, LinePath, WaypointsPath]
-"""``[reference.path]``: one of the three path families, tagged by ``type``."""
+class CirclePath(_PathSpec, tag="circle", tag_field="type", kw_only=True):
+    """``[reference.path]`` type "circle": p_d = center + radius (cos theta, sin theta) on the panel
+    (world [y, z], m), theta(0) = phase_rad; the angular rate rises from 0 to 2 pi / period_s with
+    a raised cosine over ramp_s, so the reference starts at rest (controller.references)."""
+
+    #: Centre [y, z] on the panel, world axes, m.
+    center_m: Vec2 = (0.0, 0.0)
+    #: Radius, m; > 0.
+    radius_m: Finite = 0.03
+    #: Time of one revolution at full rate, s; > 0.
+    period_s: Finite = 20.0
+    #: Angle of the start point, rad: 0 = +y from the centre, pi/2 = +z (down).
+    phase_rad: Finite = 0.0
+    #: Direction seen looking along +x (from the vehicle at the panel): true = clockwise
+    #: (+y towards +z, theta increasing), false = counter-clockwise (theta decreasing).
+    clockwise: bool = False
+    #: Duration of the raised-cosine rise of the angular rate from 0, s; >= 0 (0: full rate at once).
+    ramp_s: NonNegative = 2.0
+
+    def __post_init__(self) -> None:
+        if not self.radius_m > 0:
+            raise ValueError(f"CirclePath.radius_m: must be > 0, got {self.radius_m!r}")
+        if not self.period_s > 0:
+            raise ValueError(f"CirclePath.period_s: must be > 0, got {self.period_s!r}")
+
+
+PathReference = Union[SinePath, LinePath, WaypointsPath, CirclePath]
+"""``[reference.path]``: one of the four path families, tagged by ``type``."""
 
 
 class OrientationReference(_Spec, kw_only=True):
@@ -453,7 +480,7 @@ class Reference(_Message, tag="reference", kw_only=True):
 
     #: The desired force specification.
     force: ForceReference = msgspec.field(default_factory=ForceReference)
-    #: The desired path on the panel (tagged by its "type": "sine" | "line" | "waypoints").
+    #: The desired path on the panel (tagged by its "type": "sine" | "line" | "waypoints" | "circle").
     path: PathReference = msgspec.field(default_factory=SinePath)
     #: The desired tool orientation.
     orientation: OrientationReference = msgspec.field(default_factory=OrientationReference)

@@ -28,6 +28,7 @@ __all__ = [
     "SinePathConfig",
     "LinePathConfig",
     "WaypointsPathConfig",
+    "CirclePathConfig",
     "PathConfig",
     "OrientationReferenceConfig",
     "ReferenceConfig",
@@ -149,7 +150,7 @@ class SinePathConfig(_Section):
     """``[reference.path]`` with ``type = "sine"``: y_d = a_y sin(w_y t), z_d = a_z sin(w_z t)."""
 
     type: Literal["sine"] = "sine"
-    """The path family: "sine", "line" or "waypoints". Default "sine"."""
+    """The path family: "sine", "line", "waypoints" or "circle". Default "sine"."""
 
     amplitude_m: _array(2, Finite) = (0.1, 0.05)  # type: ignore[valid-type]
     """Amplitudes [a_y, a_z] on the panel, world axes, m. Default [0.1, 0.05]."""
@@ -192,21 +193,50 @@ class WaypointsPathConfig(_Section):
     """Average speed along each segment, m/s; > 0. Default 0.02."""
 
 
+class CirclePathConfig(_Section):
+    """``[reference.path]`` with ``type = "circle"``: p_d = center + radius (cos theta, sin theta)
+    on the panel, theta(0) = phase_rad, the angular rate rising from 0 to 2 pi / period_s with a
+    raised cosine over ramp_s (``controller.references``: the reference starts at rest)."""
+
+    type: Literal["circle"] = "circle"
+    """The path family: "circle" (must be given to choose this family)."""
+
+    center_m: _array(2, Finite) = (0.0, 0.0)  # type: ignore[valid-type]
+    """The centre [y, z] on the panel, world axes, m. Default [0, 0]."""
+
+    radius_m: Positive = 0.03  # type: ignore[valid-type]
+    """The radius, m; > 0. Default 0.03."""
+
+    period_s: Positive = 20.0  # type: ignore[valid-type]
+    """Time of one revolution at full rate, s; > 0. Default 20."""
+
+    phase_rad: Finite = 0.0  # type: ignore[valid-type]
+    """Angle of the start point from the centre, rad: 0 = +y, pi/2 = +z (down). Default 0."""
+
+    clockwise: bool = False
+    """Direction seen looking along +x (from the vehicle at the panel): true = clockwise (from +y
+    towards +z, theta increasing), false = counter-clockwise (theta decreasing). Default false."""
+
+    ramp_s: NonNegative = 2.0  # type: ignore[valid-type]
+    """Duration of the raised-cosine rise of the angular rate from 0 to 2 pi / period_s, s; >= 0
+    (0 starts at full rate, with a velocity jump). Default 2."""
+
+
 class _UnknownPathType(BaseModel):
     """Never validates: it exists so that a wrong ``type`` is reported at ``reference.path.type``."""
 
     model_config = ConfigDict(strict=True, extra="ignore")
-    type: Literal["sine", "line", "waypoints"]
+    type: Literal["sine", "line", "waypoints", "circle"]
 
 
-_PATH_TYPES = ("sine", "line", "waypoints")
+_PATH_TYPES = ("sine", "line", "waypoints", "circle")
 
 
 def _path_tag(v: Any) -> str | None:
     if isinstance(v, dict):
         t = v.get("type", "sine")
         return t if isinstance(t, str) and t in _PATH_TYPES else "unknown"
-    if isinstance(v, (SinePathConfig, LinePathConfig, WaypointsPathConfig)):
+    if isinstance(v, (SinePathConfig, LinePathConfig, WaypointsPathConfig, CirclePathConfig)):
         return v.type
     return None
 
@@ -216,15 +246,16 @@ PathConfig = Annotated[
         Annotated[SinePathConfig, Tag("sine")],
         Annotated[LinePathConfig, Tag("line")],
         Annotated[WaypointsPathConfig, Tag("waypoints")],
+        Annotated[CirclePathConfig, Tag("circle")],
         Annotated[_UnknownPathType, Tag("unknown")],
     ],
     Discriminator(
         _path_tag,
         custom_error_type="uvms_rule",
-        custom_error_message='expected a table with type = "sine", "line" or "waypoints"',
+        custom_error_message='expected a table with type = "sine", "line", "waypoints" or "circle"',
     ),
 ]
-"""``[reference.path]``: one of the three path families, chosen by ``type`` (default "sine")."""
+"""``[reference.path]``: one of the four path families, chosen by ``type`` (default "sine")."""
 
 
 class OrientationReferenceConfig(_Section):

@@ -15,6 +15,11 @@ ones with corners in their natural form are smoothed:
 * path ``waypoints``: minimum-jerk quintic segments between consecutive points_m (k, 2), each
   lasting |p_{j+1} - p_j| / speed_mps (average speed speed_mps, zero velocity and acceleration at
   every point), holding the last point afterwards.
+* path ``circle``: p_d = center + radius (cos theta(t), sin theta(t)) (world [y, z]), theta(t) =
+  phase_rad + s phi(t), s = +1 clockwise seen looking along +x (from +y towards +z), -1 otherwise;
+  the rate phidot rises from 0 to Omega = 2 pi / period_s with a raised cosine over ramp_s
+  (:func:`circle_angle`), so p_d starts at rest, the radius is exact at every t and theta, its rate
+  and its acceleration are continuous (C^2 in time; the proof's bounded-derivative references).
 * orientation: fixed R_world_desired = Rz(psi) Ry(theta) Rx(phi) of rpy_rad, omega_d = 0.
 
 Positions are world coordinates of the tool on the panel (y east, z down), in metres.
@@ -32,7 +37,8 @@ import numpy as np
 
 from .kinematics import rpy_to_rot
 
-__all__ = ["Reference", "reference_at", "compile_reference", "STEP_RISE_S", "min_jerk"]
+__all__ = ["Reference", "reference_at", "compile_reference", "STEP_RISE_S", "min_jerk", "circle_angle",
+           "circle_point"]
 
 #: Rise time of the smoothed force step (s).
 STEP_RISE_S = 0.5
@@ -67,6 +73,46 @@ def min_jerk(u: float) -> tuple[float, float, float]:
         return 1.0, 0.0, 0.0
     u2 = u * u
     return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (1.0 - 2.0 * u + u2), 60.0 * u * (1.0 - 3.0 * u + 2.0 * u2)
+
+
+def circle_angle(t_s: float, period_s: float, ramp_s: float, phase_rad: float = 0.0,
+                 clockwise: bool = False) -> tuple[float, float, float]:
+    """(theta (rad), thetadot (rad/s), thetaddot (rad/s^2)) of the circle path at reference time t_s.
+
+    The rate magnitude is Omega r(t), Omega = 2 pi / period_s, r(t) = (1 - cos(pi t / ramp_s)) / 2
+    for 0 <= t < ramp_s and 1 afterwards (a raised cosine: r, r' continuous, r(0) = r'(0) = 0), so
+
+        phi(t) = Omega (t / 2 - ramp_s / (2 pi) sin(pi t / ramp_s))   for 0 <= t < ramp_s,
+        phi(t) = Omega (t - ramp_s / 2)                               for t >= ramp_s,
+
+    theta = phase_rad + s phi, s = +1 when clockwise (seen looking along +x: from +y towards +z),
+    else -1. Before t = 0 the angle holds at phase_rad, at rest; ramp_s = 0 starts at full rate."""
+    sgn = 1.0 if clockwise else -1.0
+    om = 2.0 * math.pi / period_s
+    t = float(t_s)
+    if t <= 0.0:
+        return float(phase_rad), 0.0, 0.0
+    if t < ramp_s:
+        a = math.pi / ramp_s
+        phi = om * (0.5 * t - math.sin(a * t) / (2.0 * a))
+        phid = om * 0.5 * (1.0 - math.cos(a * t))
+        phidd = om * 0.5 * a * math.sin(a * t)
+    else:
+        phi, phid, phidd = om * (t - 0.5 * ramp_s), om, 0.0
+    return phase_rad + sgn * phi, sgn * phid, sgn * phidd
+
+
+def circle_point(t_s: float, center_m, radius_m: float, period_s: float, ramp_s: float,
+                 phase_rad: float = 0.0, clockwise: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_d (2,) m, pdot_d (2,) m/s, pddot_d (2,) m/s^2) of the circle path at reference time t_s,
+    world [y, z]: p = c + r u(theta), pdot = r thetadot u'(theta), pddot = r thetaddot u'(theta) -
+    r thetadot^2 u(theta), u = (cos, sin), u' = (-sin, cos)."""
+    th, thd, thdd = circle_angle(t_s, period_s, ramp_s, phase_rad, clockwise)
+    c, s_ = math.cos(th), math.sin(th)
+    u, du = np.array([c, s_]), np.array([-s_, c])
+    r = float(radius_m)
+    return np.asarray(center_m, dtype=np.float64) + r * u, r * thd * du, r * thdd * du - r * thd * thd * u
 
 
 def _vec2(x, name: str) -> np.ndarray:
@@ -144,7 +190,23 @@ def _path_fn(cfg) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
             return starts[j] + d * s, d * (ds / T)
 
         return f
-    raise ValueError(f"reference.path.type: unknown {kind!r} (sine | line | waypoints)")
+    if kind == "circle":
+        c = _vec2(cfg.center_m, "center_m")
+        r, period, ramp = float(cfg.radius_m), float(cfg.period_s), float(cfg.ramp_s)
+        phase, cw = float(cfg.phase_rad), bool(cfg.clockwise)
+        if not r > 0:
+            raise ValueError(f"reference.path.radius_m: must be > 0, got {r!r}")
+        if not period > 0:
+            raise ValueError(f"reference.path.period_s: must be > 0, got {period!r}")
+        if not ramp >= 0:
+            raise ValueError(f"reference.path.ramp_s: must be >= 0, got {ramp!r}")
+
+        def f(t: float):
+            p, pdot, _ = circle_point(t, c, r, period, ramp, phase, cw)
+            return p, pdot
+
+        return f
+    raise ValueError(f"reference.path.type: unknown {kind!r} (sine | line | waypoints | circle)")
 
 
 def compile_reference(ref_cfg) -> Callable[[float], Reference]:

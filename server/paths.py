@@ -1,8 +1,9 @@
 """The desired path and force of a bus ``Reference`` for drawing and previews (numpy only).
 
 The formulas are those of ``controller.references`` (docs: sine, line with the cosine blend,
-minimum-jerk waypoints holding the last point; force constant, sine, smoothed step); a test
-checks that both give the same values. The console uses them to preview a trajectory before it
+minimum-jerk waypoints holding the last point, circle with the raised-cosine rate ramp; force
+constant, sine, smoothed step); tests check that both give the same values
+(tests/server/test_server_units.py, tests/server/test_server_paths.py). The console uses them to preview a trajectory before it
 is sent, to draw the desired path on the panel and to move the target; the controller's copy
 stays the authority.
 """
@@ -13,9 +14,9 @@ import math
 
 import numpy as np
 
-from uvms.bus.messages import ForceReference, LinePath, Reference, SinePath, WaypointsPath
+from uvms.bus.messages import CirclePath, ForceReference, LinePath, Reference, SinePath, WaypointsPath
 
-__all__ = ["STEP_RISE_S", "path_at", "force_at", "path_duration_s", "sample_path", "target_at"]
+__all__ = ["STEP_RISE_S", "circle_angle_rad", "path_at", "force_at", "path_duration_s", "sample_path", "target_at"]
 
 STEP_RISE_S = 0.5
 
@@ -26,6 +27,18 @@ def _min_jerk(u: float) -> float:
     if u >= 1.0:
         return 1.0
     return u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+
+
+def circle_angle_rad(path: CirclePath, t: float) -> float:
+    """theta(t) of a circle spec (rad): phase_rad + s Omega (t/2 - R/(2 pi) sin(pi t/R)) during the
+    ramp R = ramp_s, phase_rad + s Omega (t - R/2) after it, Omega = 2 pi / period_s, s = +1 when
+    clockwise (looking along +x: +y towards +z), else -1; held at phase_rad for t <= 0."""
+    if t <= 0.0:
+        return float(path.phase_rad)
+    om = 2.0 * math.pi / path.period_s
+    R = float(path.ramp_s)
+    phi = om * (0.5 * t - R / (2.0 * math.pi) * math.sin(math.pi * t / R)) if t < R else om * (t - 0.5 * R)
+    return path.phase_rad + (phi if path.clockwise else -phi)
 
 
 def path_at(path, t: float) -> np.ndarray:
@@ -49,6 +62,9 @@ def path_at(path, t: float) -> np.ndarray:
             return pts[0].copy()
         j = int(np.searchsorted(knots, t, side="right")) - 1
         return starts[j] + (ends[j] - starts[j]) * _min_jerk((t - knots[j]) / dur[j])
+    if isinstance(path, CirclePath):
+        th = circle_angle_rad(path, t)
+        return np.asarray(path.center_m, float) + path.radius_m * np.array([math.cos(th), math.sin(th)])
     raise TypeError(f"not a path spec: {type(path).__name__}")
 
 
@@ -62,7 +78,8 @@ def force_at(force: ForceReference, t: float) -> float:
 
 
 def path_duration_s(path) -> float:
-    """A horizon that shows the whole path: one period (sine, line) or the waypoints' total time."""
+    """A horizon that shows the whole path: one period (sine, line), the ramp and one full-rate
+    revolution (circle), or the waypoints' total time."""
     if isinstance(path, SinePath):
         w = [x for x in path.frequency_radps if x > 0]
         return min(120.0, 2.0 * math.pi / min(w)) if w else 10.0
@@ -71,6 +88,8 @@ def path_duration_s(path) -> float:
     if isinstance(path, WaypointsPath):
         pts = np.asarray(path.points_m, float)
         return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) / path.speed_mps)
+    if isinstance(path, CirclePath):
+        return float(path.ramp_s + path.period_s)
     raise TypeError(f"not a path spec: {type(path).__name__}")
 
 

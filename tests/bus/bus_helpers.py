@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from uvms.bus.messages import (
     PARAM_KEY_PATTERN,
+    CirclePath,
     Command,
     Event,
     ForceReference,
@@ -208,6 +209,8 @@ paths = st.one_of(
     st.builds(SinePath, amplitude_m=vec(2), frequency_radps=st.tuples(nonneg, nonneg)),
     st.builds(LinePath, start_m=vec(2), end_m=vec(2), period_s=st.floats(1e-3, 1e6)),
     st.builds(WaypointsPath, points_m=st.lists(vec(2), min_size=2, max_size=8).map(tuple), speed_mps=st.floats(1e-4, 10.0)),
+    st.builds(CirclePath, center_m=vec(2), radius_m=st.floats(1e-6, 1e3), period_s=st.floats(1e-3, 1e6), phase_rad=finite,
+              clockwise=st.booleans(), ramp_s=st.floats(0.0, 1e3)),
 )
 
 

@@ -129,6 +129,14 @@ def test_message_rules():
         M.OrientationReference(rpy_rad=(0.0, math.pi / 2, 0.0))
     with pytest.raises(ValueError, match="period_s: must be > 0"):
         M.LinePath(period_s=0.0)
+    with pytest.raises(ValueError, match="CirclePath.radius_m: must be > 0"):
+        M.CirclePath(radius_m=0.0)
+    with pytest.raises(ValueError, match="CirclePath.period_s: must be > 0"):
+        M.CirclePath(period_s=-2.0)
+    bad_ramp = msgspec.msgpack.encode({"msg": "reference", "v": 1, "robot": "r", "t_s": 0.0,
+                                       "path": {"type": "circle", "ramp_s": -1.0}})
+    with pytest.raises(BadMessage, match="path.ramp_s"):
+        decode(bad_ramp, M.Reference)
 
 
 def test_pilot_and_ops_lease_rules():
@@ -150,8 +158,8 @@ def test_pilot_and_ops_lease_rules():
 
 
 def test_path_specs_read_like_the_scenario():
-    assert [M.SinePath().type, M.LinePath().type, M.WaypointsPath(points_m=((0, 0), (1, 1))).type] == [
-        "sine", "line", "waypoints"]
+    assert [M.SinePath().type, M.LinePath().type, M.WaypointsPath(points_m=((0, 0), (1, 1))).type,
+            M.CirclePath().type] == ["sine", "line", "waypoints", "circle"]
     raw = msgspec.msgpack.decode(encode(M.Reference(robot="r", t_s=0.0, path=M.LinePath())))
     assert raw["path"]["type"] == "line"
     assert raw["force"]["type"] == "constant"
@@ -161,7 +169,8 @@ def test_reference_mirrors_the_controllers_scenario_sections():
     """Same field names and defaults as controller/config.py (copied, not imported by bus/)."""
     cfg = pytest.importorskip("uvms.controller.config")
     pairs = [(M.ForceReference, cfg.ForceReferenceConfig), (M.SinePath, cfg.SinePathConfig),
-             (M.LinePath, cfg.LinePathConfig), (M.OrientationReference, cfg.OrientationReferenceConfig)]
+             (M.LinePath, cfg.LinePathConfig), (M.CirclePath, cfg.CirclePathConfig),
+             (M.OrientationReference, cfg.OrientationReferenceConfig)]
     for ours, theirs in pairs:
         our_fields = {f.name: f.default for f in msgspec.structs.fields(ours)}
         their_fields = {k: v.default for k, v in theirs.model_fields.items() if k != "type" or ours is M.ForceReference}
@@ -226,7 +235,8 @@ def _field_comments() -> dict[str, dict[str, str]]:
 
 def test_every_message_and_field_is_documented():
     comments = _field_comments()
-    documented = set(M.MESSAGE_TYPES) | {M.ForceReference, M.SinePath, M.LinePath, M.WaypointsPath, M.OrientationReference}
+    documented = set(M.MESSAGE_TYPES) | {M.ForceReference, M.SinePath, M.LinePath, M.WaypointsPath, M.CirclePath,
+                                         M.OrientationReference}
     for t in documented:
         assert t.__doc__ and len(t.__doc__) > 20, t.__name__
         for f in msgspec.structs.fields(t):
