@@ -5,10 +5,18 @@ with accept/reject and the reasons). Every State is answered by one Command for 
 (lockstep-ready). The supervisor (``controller.supervisor``) decides whether the law's effort is
 sent: disarmed and e-stopped commands carry zero effort. A state that stops arriving stops the
 commands (the plant's watchdog takes over) and raises an event.
+
+The pilot stream (``Pilot`` on ``pilot``, from the console server): an ``arm`` sent under a lease
+binds the armed state to it (``controller.supervisor.on_pilot``); the rule is checked when a Pilot
+arrives, at every state and by the watchdog thread, so a stream that stops or says nobody disarms
+the controller at once (event kind "pilot", severity "alarm"). ``pilot_timeout_s`` (default 1 s, or
+the environment variable ``UVMS_PILOT_TIMEOUT_S``) is how old the last Pilot may be.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import queue
 import threading
 import time
@@ -24,6 +32,7 @@ from uvms.bus.messages import (
     Ops,
     ParamsReply,
     ParamsRequest,
+    Pilot,
     Reference,
     State,
     Telemetry,
@@ -37,7 +46,38 @@ from .law import Law
 from .params import apply_changes, check_live_change, flatten
 from .ppc import CHANNELS, ControllerInput
 from .references import compile_reference
-from .supervisor import Supervisor, apply_op, effort_allowed, on_law_breach, reinitialised
+from .supervisor import (
+    PilotSeen,
+    Supervisor,
+    apply_op,
+    effort_allowed,
+    on_law_breach,
+    on_pilot,
+    reinitialised,
+)
+
+#: The default age limit of the last Pilot message for a controller armed under a lease, s.
+DEFAULT_PILOT_TIMEOUT_S = 1.0
+#: The environment variable that sets it when the constructor is not told (``uvms controller``).
+PILOT_TIMEOUT_ENV = "UVMS_PILOT_TIMEOUT_S"
+
+
+def pilot_timeout_from_env(environ=None) -> float:
+    """The pilot timeout, s: ``UVMS_PILOT_TIMEOUT_S`` if set (a number > 0), else 1 s."""
+    text = (os.environ if environ is None else environ).get(PILOT_TIMEOUT_ENV, "").strip()
+    if not text:
+        return DEFAULT_PILOT_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{PILOT_TIMEOUT_ENV}: expected a number of seconds > 0, got {text!r}") from None
+    return _check_pilot_timeout(value, PILOT_TIMEOUT_ENV)
+
+
+def _check_pilot_timeout(value: float, what: str) -> float:
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{what}: must be a finite number of seconds > 0, got {value!r}")
+    return float(value)
 from .transforms import orientation_error
 
 
@@ -62,13 +102,16 @@ class ControllerNode:
 
     def __init__(self, settings: ControllerSettings, build: Callable[[ControllerSettings], Law],
                  bus: BusConfig, *, arm: bool = False, telemetry_every: int = 10,
-                 stale_after_s: float = 0.1):
+                 stale_after_s: float = 0.1, pilot_timeout_s: float | None = None):
         self.settings = settings
         self.build = build
         self.law = build(settings)
         self.ref_fn = compile_reference(settings.reference)
         self.telemetry_every = max(1, int(telemetry_every))
         self.stale_after_s = stale_after_s
+        self.pilot_timeout_s = (pilot_timeout_from_env() if pilot_timeout_s is None
+                                else _check_pilot_timeout(pilot_timeout_s, "pilot_timeout_s"))
+        self._pilot: PilotSeen | None = None
         self.sup = Supervisor("armed", "armed at start") if arm else Supervisor()
         self.stats = ControllerNodeStats()
         self._lock = threading.RLock()  # law, settings, reference, supervisor
@@ -89,6 +132,7 @@ class ControllerNode:
         self.pub_events = n.publisher("events")
         n.subscribe("state", self._on_state)
         n.subscribe("ops", self._on_ops)
+        n.subscribe("pilot", self._on_pilot)
         n.subscribe("reference", self._on_reference)
         n.queryable("params", self._on_params)
         n.declare_alive("controller")
@@ -128,6 +172,11 @@ class ControllerNode:
             self._watchdog.join(timeout=2.0)
         self.node.close()
 
+    @property
+    def pilot(self) -> PilotSeen | None:
+        """The last Pilot message received (holder, lease, arrival on the monotonic clock), if any."""
+        return self._pilot
+
     def _on_bad(self, topic: str, reason: str) -> None:
         """A malformed message was dropped: count it, report the 1st, 10th, 100th..."""
         n = self._bad_seen.get(topic, 0) + 1
@@ -159,12 +208,30 @@ class ControllerNode:
         with self._lock:
             breached = self._cst is not None and getattr(self._cst, "breach", None) is not None
             fresh = self._last_state_wall is not None and not self._stale
-            d = apply_op(self.sup, ops.op, state_fresh=fresh, law_breached=bool(breached))
+            d = apply_op(self.sup, ops.op, state_fresh=fresh, law_breached=bool(breached), lease=ops.lease,
+                         pilot=self._pilot, now_s=time.monotonic(), pilot_timeout_s=self.pilot_timeout_s)
             before = self.sup.state
             self.sup = d.supervisor
+        lease = f" under lease {ops.lease!r}" if ops.lease else ""
         self.event("audit", "info" if d.accepted else "warning",
-                   f"{ops.op} by {ops.by or '?'}: {'accepted' if d.accepted else 'refused'} "
+                   f"{ops.op} by {ops.by or '?'}{lease}: {'accepted' if d.accepted else 'refused'} "
                    f"({d.reason}); {before} -> {self.sup.state}", ops.t_s)
+
+    def _on_pilot(self, msg: Pilot) -> None:
+        """A Pilot message: remember it and apply the pilot rule at once (a holder "" disarms a
+        controller armed under a lease now, not at the next watchdog tick)."""
+        now = time.monotonic()
+        with self._lock:
+            self._pilot = PilotSeen(msg.holder, msg.lease, now)
+        self._check_pilot(now, msg.t_s)
+
+    def _check_pilot(self, now_s: float, t_s: float = 0.0) -> None:
+        """Apply the pilot rule (controller.supervisor.on_pilot) at ``now_s`` and say what changed."""
+        with self._lock:
+            d = on_pilot(self.sup, self._pilot, now_s, self.pilot_timeout_s)
+            self.sup = d.supervisor
+        if d.text is not None:
+            self.event("pilot", d.severity or "info", d.text, t_s)
 
     def _on_alive(self, role: str, alive: bool) -> None:
         if role != "controller":
@@ -263,6 +330,8 @@ class ControllerNode:
         inp = ControllerInput(msg.t_s, np.array(msg.p_world_vehicle_m), np.array(msg.q_world_vehicle),
                               np.array(msg.nu_body), np.array(msg.q_joints_rad),
                               np.array(msg.qd_joints_radps), msg.f_meas_N)
+        if self.sup.lease:  # bound to the pilot stream: never send effort past its timeout
+            self._check_pilot(time.monotonic(), inp.t_s)
         with self._lock:
             ref = self.ref_fn(inp.t_s)
             if self._cst is None or self.sup.needs_reinit:
@@ -305,6 +374,8 @@ class ControllerNode:
 
     def _watch(self) -> None:
         while not self._stop.wait(0.02):
+            if self.sup.lease:
+                self._check_pilot(time.monotonic())
             last = self._last_state_wall
             if last is not None and not self._stale and time.monotonic() - last > self.stale_after_s:
                 self._stale = True
@@ -320,4 +391,4 @@ def _tupled(x):
     return x
 
 
-__all__ = ["ControllerNode", "CHANNELS"]
+__all__ = ["ControllerNode", "CHANNELS", "DEFAULT_PILOT_TIMEOUT_S", "PILOT_TIMEOUT_ENV", "pilot_timeout_from_env"]

@@ -10,6 +10,14 @@ States:
 Arming needs a fresh state and a law that is not latched in breach; ``reset`` re-initialises the
 law (new envelopes from the current errors) and lands in ``disarmed``. A stale state (older than
 ``stale_after_s``) stops the command stream altogether: the plant's own watchdog then takes over.
+
+The pilot binding (docs/bus.md, "The pilot lease"): an ``arm`` sent under a lease (``Ops.lease``
+not empty, what the console server sends for its pilot) binds the armed state to the ``Pilot``
+stream. It is refused unless a Pilot naming a holder is no older than ``pilot_timeout_s``; once
+armed so, a Pilot stream that stops (nothing for longer than ``pilot_timeout_s``) or says nobody
+holds control disarms at once (:func:`on_pilot`), with the reason; a hand-over between holders
+keeps it armed (the server audits it). An ``arm`` without a lease (bus tools, ``uvms up --arm``)
+is not bound. Times are the caller's monotonic clock, passed in (``now_s``).
 """
 
 from __future__ import annotations
@@ -28,6 +36,31 @@ class Supervisor:
     state: SupervisorState = "disarmed"
     reason: str = "start"
     needs_reinit: bool = False  #: the law must be re-initialised before the next step
+    lease: str = ""  #: the pilot lease the armed state is bound to ("" = not bound)
+    holder: str = ""  #: the pilot holding that lease (the last one seen)
+
+
+@dataclass(frozen=True)
+class PilotSeen:
+    """The last Pilot message received: who holds control, under which lease, and when it arrived
+    (``at_s``, s, the receiver's monotonic clock)."""
+
+    holder: str
+    lease: str
+    at_s: float
+
+
+def pilot_problem(seen: PilotSeen | None, now_s: float, timeout_s: float) -> str | None:
+    """Why the pilot stream does not vouch for an armed controller at ``now_s`` (None if it does):
+    no Pilot ever seen, the last one older than ``timeout_s``, or one saying nobody holds control."""
+    if seen is None:
+        return "no pilot heartbeat (no Pilot message received)"
+    age = now_s - seen.at_s
+    if age > timeout_s:
+        return f"no pilot heartbeat for {age:.2f} s (timeout {timeout_s:g} s)"
+    if not seen.holder:
+        return "the pilot stream says nobody holds control"
+    return None
 
 
 @dataclass(frozen=True)
@@ -39,8 +72,13 @@ class Decision:
     reason: str
 
 
-def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool) -> Decision:
-    """The supervisor after operator request ``op``; refusals say why and change nothing."""
+def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool, lease: str = "",
+             pilot: PilotSeen | None = None, now_s: float = 0.0, pilot_timeout_s: float = 1.0) -> Decision:
+    """The supervisor after operator request ``op``; refusals say why and change nothing.
+
+    ``lease``: the op's pilot lease ("" = none). An ``arm`` with a lease needs ``pilot`` (the last
+    Pilot seen) to name a holder and be no older than ``pilot_timeout_s`` at ``now_s``; the armed
+    state is then bound to the pilot stream (see :func:`on_pilot`)."""
     if op not in OPS:
         return Decision(sup, False, f"unknown op {op!r}; known: {', '.join(OPS)}")
     if op == "estop":
@@ -51,12 +89,20 @@ def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool)
     if sup.state == "estop":
         return Decision(sup, False, "e-stopped: send reset first")
     if op == "arm":
-        if sup.state == "armed":
+        if sup.state == "armed" and not lease:
             return Decision(sup, True, "already armed")
         if sup.state == "breach-safe" or law_breached:
             return Decision(sup, False, "a breach is latched: send reset first")
         if not state_fresh:
             return Decision(sup, False, "no fresh state from the plant or rig: cannot arm")
+        if lease:
+            problem = pilot_problem(pilot, now_s, pilot_timeout_s)
+            if problem is not None:
+                text = problem if problem.startswith("no pilot heartbeat") else f"no pilot heartbeat: {problem}"
+                return Decision(sup, False, f"{text}: cannot arm under lease {lease!r}")
+            assert pilot is not None
+            return Decision(Supervisor("armed", f"armed by pilot {pilot.holder}", lease=lease, holder=pilot.holder),
+                            True, f"armed, bound to the pilot stream (lease {lease!r} of {pilot.holder})")
         return Decision(Supervisor("armed", "armed by operator"), True, "armed")
     if op == "disarm":
         return Decision(Supervisor("disarmed", "disarmed by operator"), True, "disarmed")
@@ -65,10 +111,40 @@ def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool)
 
 
 def on_law_breach(sup: Supervisor, channel: str) -> Supervisor:
-    """The law latched a breach: an armed controller goes to its safe behaviour."""
+    """The law latched a breach: an armed controller goes to its safe behaviour (still bound to
+    the pilot stream if it was)."""
     if sup.state == "armed":
-        return Supervisor("breach-safe", f"breach on {channel}")
+        return Supervisor("breach-safe", f"breach on {channel}", lease=sup.lease, holder=sup.holder)
     return sup
+
+
+@dataclass(frozen=True)
+class PilotDecision:
+    """The outcome of checking the pilot stream: the new supervisor and, when something changed,
+    the event to raise (severity "alarm" for a disarm, "info" for a hand-over) and its text."""
+
+    supervisor: Supervisor
+    severity: str | None = None
+    text: str | None = None
+
+
+def on_pilot(sup: Supervisor, seen: PilotSeen | None, now_s: float, timeout_s: float) -> PilotDecision:
+    """The pilot rule at ``now_s`` for a supervisor bound to the pilot stream (``sup.lease``):
+    disarmed at once when :func:`pilot_problem` names a problem (armed or in its breach-safe
+    behaviour: the effort stops); a new holder or lease is a hand-over and keeps it armed.
+    Unbound or not sending effort: unchanged."""
+    if not sup.lease or not effort_allowed(sup):
+        return PilotDecision(sup)
+    problem = pilot_problem(seen, now_s, timeout_s)
+    if problem is not None:
+        text = f"disarmed: {problem} (armed under lease {sup.lease!r} of {sup.holder or '?'})"
+        return PilotDecision(Supervisor("disarmed", f"pilot: {problem}"), "alarm", text)
+    assert seen is not None
+    if seen.holder != sup.holder or seen.lease != sup.lease:
+        text = (f"control handed over from {sup.holder or '?'} (lease {sup.lease!r}) to {seen.holder} "
+                f"(lease {seen.lease!r}): stays {sup.state}")
+        return PilotDecision(replace(sup, lease=seen.lease, holder=seen.holder), "info", text)
+    return PilotDecision(sup)
 
 
 def effort_allowed(sup: Supervisor) -> bool:

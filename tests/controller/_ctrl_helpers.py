@@ -1,4 +1,4 @@
-"""Shared helpers of the controller tests (rotations, finite differences)."""
+"""Shared helpers of the controller tests (rotations, finite differences, waiting on the bus)."""
 
 from __future__ import annotations
 
@@ -29,3 +29,17 @@ def random_rotation(rng, max_angle=np.pi) -> np.ndarray:
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     return expm_so3(axis * rng.uniform(-max_angle, max_angle))
+
+
+def wait_until(pred, timeout_s: float = 5.0, period_s: float = 0.005) -> bool:
+    """Poll ``pred`` until it is true (True) or ``timeout_s`` passes (False): a bound on waiting,
+    not a timing assertion."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if pred():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(period_s)

@@ -8,10 +8,13 @@ import pytest
 
 from uvms.controller.supervisor import (
     OPS,
+    PilotSeen,
     Supervisor,
     apply_op,
     effort_allowed,
     on_law_breach,
+    on_pilot,
+    pilot_problem,
 )
 
 
@@ -63,3 +66,64 @@ def test_effort_only_when_armed_or_breach_safe_for_every_sequence(seq):
         assert effort_allowed(sup) == (sup.state in ("armed", "breach-safe"))
         if name == "estop":
             assert sup.state == "estop"
+
+
+# ----------------------------------------------------------------------------------------------
+# the pilot binding (contract: an arm under a lease follows the Pilot stream)
+
+T_OUT = 1.0
+
+
+def arm_leased(seen, now, lease="L-1", sup=None):
+    return apply_op(sup or Supervisor(), "arm", state_fresh=True, law_breached=False, lease=lease, pilot=seen,
+                    now_s=now, pilot_timeout_s=T_OUT)
+
+
+def test_arm_under_a_lease_needs_a_fresh_pilot_with_a_holder():
+    refused = arm_leased(None, 10.0)
+    assert not refused.accepted and refused.supervisor == Supervisor()
+    assert refused.reason.startswith("no pilot heartbeat") and "L-1" in refused.reason
+    stale = arm_leased(PilotSeen("alice", "L-1", 8.9), 10.0)
+    assert not stale.accepted and "no pilot heartbeat for 1.10 s (timeout 1 s)" in stale.reason
+    nobody = arm_leased(PilotSeen("", "", 9.9), 10.0)
+    assert not nobody.accepted and "no pilot heartbeat: the pilot stream says nobody holds control" in nobody.reason
+    ok = arm_leased(PilotSeen("alice", "L-1", 9.0), 10.0)  # exactly the timeout old: still fresh
+    assert ok.accepted and ok.supervisor.state == "armed"
+    assert (ok.supervisor.lease, ok.supervisor.holder) == ("L-1", "alice")
+    # an arm without a lease is not bound and needs no pilot
+    free = apply_op(Supervisor(), "arm", state_fresh=True, law_breached=False)
+    assert free.accepted and free.supervisor.lease == ""
+    assert on_pilot(free.supervisor, None, 1e6, T_OUT).supervisor == free.supervisor
+    # a lease arm on an unbound armed controller binds it (or is refused and changes nothing)
+    assert arm_leased(PilotSeen("bob", "L-2", 5.0), 5.5, lease="L-2", sup=free.supervisor).supervisor.lease == "L-2"
+    assert arm_leased(None, 5.5, sup=free.supervisor).supervisor == free.supervisor
+
+
+def test_the_bound_armed_state_follows_the_pilot_stream():
+    sup = arm_leased(PilotSeen("alice", "L-1", 0.0), 0.0).supervisor
+    # heartbeats keep it armed; the rule is strict at the timeout: at 1.0 s old still fresh
+    for now in (0.2, 0.5, 1.0):
+        assert on_pilot(sup, PilotSeen("alice", "L-1", 0.0), now, T_OUT).supervisor == sup
+    gone = on_pilot(sup, PilotSeen("alice", "L-1", 0.0), 1.0 + 1e-9, T_OUT)
+    assert gone.supervisor.state == "disarmed" and not effort_allowed(gone.supervisor)
+    assert gone.severity == "alarm" and "no pilot heartbeat for 1.00 s" in gone.text and "alice" in gone.text
+    assert gone.supervisor.lease == ""  # a disarm unbinds: the next arm needs a lease again
+    nobody = on_pilot(sup, PilotSeen("", "", 0.5), 0.6, T_OUT)
+    assert nobody.supervisor.state == "disarmed" and "says nobody holds control" in nobody.text
+    # hand-over: a new holder and lease keep it armed, the binding follows
+    handed = on_pilot(sup, PilotSeen("bob", "L-2", 0.5), 0.6, T_OUT)
+    assert handed.supervisor.state == "armed" and handed.severity == "info"
+    assert (handed.supervisor.holder, handed.supervisor.lease) == ("bob", "L-2") and "alice" in handed.text
+    assert on_pilot(handed.supervisor, PilotSeen("bob", "L-2", 0.7), 0.8, T_OUT).text is None
+    # breach-safe keeps the binding and loses its effort with the pilot
+    safe = on_law_breach(sup, "f")
+    assert safe.lease == "L-1" and on_pilot(safe, None, 0.1, T_OUT).supervisor.state == "disarmed"
+    # disarm and e-stop unbind
+    assert op(sup, "disarm").supervisor.lease == "" and op(sup, "estop").supervisor.lease == ""
+
+
+def test_pilot_problem_names_the_reason():
+    assert pilot_problem(None, 0.0, 1.0).startswith("no pilot heartbeat")
+    assert pilot_problem(PilotSeen("a", "L", 0.0), 0.5, 1.0) is None
+    assert pilot_problem(PilotSeen("a", "L", 0.0), 2.5, 1.0) == "no pilot heartbeat for 2.50 s (timeout 1 s)"
+    assert pilot_problem(PilotSeen("", "", 0.0), 0.1, 1.0) == "the pilot stream says nobody holds control"

@@ -1,0 +1,218 @@
+"""The controller node and the pilot stream, over real Zenoh sessions on loopback: an arm under a
+lease follows the Pilot heartbeats (contract section 5), an arm without one does not.
+
+The test process plays the plant (States at about 200 Hz: the tool resting on the path's start at
+the desired force, so the law stays inside every envelope) and the console server (Pilot
+heartbeats at 20 Hz, Ops); the controller runs in-process, the law of ``uvms run``."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from _ctrl_helpers import wait_until
+
+from uvms.bus.messages import Command, Event, Ops, Pilot, State
+from uvms.bus.session import BusConfig, BusNode, free_port
+from uvms.controller.config import ReferenceConfig, SinePathConfig
+from uvms.controller.kinematics import robot_description, tool_pose
+from uvms.controller.node import ControllerNode, pilot_timeout_from_env
+from uvms.loop import controller_tau_max
+from uvms.runner import law_from_settings
+from uvms.scenario import load_scenario
+from uvms.sim.dynamics import build_model
+from uvms.sim.presets import preset
+
+SCENARIO = load_scenario("paper-sim")
+#: hold still at the origin of the panel: the constant reference of a sine with zero amplitude
+SETTINGS = SCENARIO.controller_settings().model_copy(
+    update={"reference": ReferenceConfig(path=SinePathConfig(amplitude_m=(0.0, 0.0)))})
+KIN, VD = robot_description(SETTINGS.robot)
+TAU_MAX = controller_tau_max(build_model(preset(SCENARIO.robot.preset)), VD)
+Q0 = np.array(SCENARIO.initial.joints_rad)
+
+
+def _resting_state_fields() -> dict:
+    """The vehicle placed so that the tool sits at the panel's origin [y, z] = 0, square on."""
+    p_tool, _ = tool_pose(KIN, np.zeros(3), np.eye(3), Q0)
+    return dict(p_world_vehicle_m=(0.0, -float(p_tool[1]), -float(p_tool[2])), q_world_vehicle=(1.0, 0.0, 0.0, 0.0),
+                nu_body=(0.0,) * 6, q_joints_rad=tuple(Q0), qd_joints_radps=(0.0,) * 4, f_meas_N=4.0)
+
+
+class Rig:
+    """The test's side of the bus: a plant stand-in, a console stand-in, and what came back."""
+
+    def __init__(self, pilot_timeout_s: float):
+        port = free_port()
+        self.bus = BusNode(BusConfig.local(port))
+        self.ctrl = ControllerNode(SETTINGS, lambda s: law_from_settings(s, TAU_MAX), BusConfig.local(port),
+                                   telemetry_every=1000, stale_after_s=5.0, pilot_timeout_s=pilot_timeout_s)
+        self.lock = threading.Lock()
+        self.commands: list[Command] = []
+        self.events: list[Event] = []
+        self.pilot: tuple[str, str] | None = None  # (holder, lease) the console stand-in sends, None: silent
+        self.pilot_sent = 0
+        self.bus.subscribe("command", self._on_command)
+        self.bus.subscribe("events", self._on_event)
+        self.pub_state = self.bus.publisher("state")
+        self.pub_pilot = self.bus.publisher("pilot")
+        self.pub_ops = self.bus.publisher("ops")
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._states, daemon=True),
+                         threading.Thread(target=self._pilots, daemon=True)]
+        self.ctrl.start()
+        for t in self._threads:
+            t.start()
+        assert self.pub_ops.wait_matching(10.0) and self.pub_pilot.wait_matching(10.0)
+        assert wait_until(lambda: len(self.commands) > 20, 20.0), "the controller does not answer"
+
+    def _on_command(self, c: Command) -> None:
+        with self.lock:
+            self.commands.append(c)
+
+    def _on_event(self, e: Event) -> None:
+        with self.lock:
+            self.events.append(e)
+
+    def _states(self) -> None:
+        fields, k = _resting_state_fields(), 0
+        while not self._stop.wait(0.005):
+            self.pub_state.put(State(robot="uvms", t_s=k * 1e-3, seq=k, step=k, **fields))
+            k += 1
+
+    def _pilots(self) -> None:
+        while not self._stop.wait(0.05):
+            p = self.pilot
+            if p is not None:
+                self.pub_pilot.put(Pilot(robot="uvms", t_s=0.0, seq=self.pub_pilot.next_seq(), holder=p[0], lease=p[1],
+                                         ttl_s=3.0))
+                self.pilot_sent += 1
+
+    def op(self, op: str, lease: str = "") -> None:
+        self.pub_ops.put(Ops(robot="uvms", t_s=0.0, seq=self.pub_ops.next_seq(), op=op, by="test", lease=lease))
+
+    def find(self, kind: str, text: str) -> list[Event]:
+        with self.lock:
+            return [e for e in self.events if e.kind == kind and text in e.text]
+
+    def wait_event(self, kind: str, text: str, timeout_s: float = 10.0) -> Event:
+        assert wait_until(lambda: self.find(kind, text), timeout_s), (kind, text, [e.text for e in self.events])
+        return self.find(kind, text)[0]
+
+    def commands_after(self, n: int) -> list[Command]:
+        with self.lock:
+            return self.commands[n:]
+
+    def n_commands(self) -> int:
+        with self.lock:
+            return len(self.commands)
+
+    def wait_pilots(self, n: int) -> None:
+        start = self.pilot_sent
+        assert wait_until(lambda: self.pilot_sent >= start + n, 30.0)
+
+    def arm_under(self, lease: str) -> None:
+        """Arm under ``lease`` once the controller has seen the current Pilot."""
+        holder = self.pilot[0] if self.pilot else None
+        assert wait_until(lambda: self.ctrl.pilot is not None and self.ctrl.pilot.holder == holder, 10.0)
+        self.op("arm", lease)
+        self.wait_event("audit", f"arm by test under lease {lease!r}: accepted")
+        n = self.n_commands()
+        assert wait_until(lambda: any(c.armed for c in self.commands_after(n)), 10.0)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self.ctrl.close()
+        self.bus.close()
+
+
+@pytest.fixture
+def rig():
+    r = Rig(pilot_timeout_s=1.0)
+    yield r
+    r.close()
+
+
+def _disarmed_with_zero_effort(rig: Rig, n0: int) -> None:
+    """After the disarm (the event has arrived), every command is disarmed with zero effort."""
+    n1 = rig.n_commands()
+    assert wait_until(lambda: len(rig.commands_after(n1)) >= 30, 10.0)
+    after = rig.commands_after(n1)[1:]  # one command computed just before the disarm may be in flight
+    assert all(not c.armed and c.mode == "disarmed" and not any(c.tau) for c in after)
+    assert any(c.armed for c in rig.commands_after(n0)[: n1 - n0])  # armed until the stream failed
+
+
+def test_armed_under_a_lease_stays_armed_with_heartbeats_and_across_a_hand_over(rig):
+    rig.pilot = ("alice", "L-1")
+    rig.arm_under("L-1")
+    n0 = rig.n_commands()
+    rig.wait_pilots(50)  # 2.5 s of heartbeats at 20 Hz: more than twice the 1 s timeout
+    assert not rig.find("pilot", "disarmed")
+    after = rig.commands_after(n0)
+    assert len(after) > 50 and all(c.armed and c.mode == "tracking" for c in after)
+    assert any(any(c.tau) for c in after)  # the law's effort is sent
+    rig.pilot = ("bob", "L-2")  # the server hands control over
+    ev = rig.wait_event("pilot", "handed over")
+    assert ev.severity == "info" and "alice" in ev.text and "bob" in ev.text
+    n1 = rig.n_commands()
+    rig.wait_pilots(30)
+    assert not rig.find("pilot", "disarmed")
+    assert all(c.armed for c in rig.commands_after(n1)) and rig.ctrl.sup.holder == "bob"
+
+
+def test_heartbeats_that_stop_disarm_with_an_alarm_and_zero_effort(rig):
+    rig.pilot = ("alice", "L-1")
+    rig.arm_under("L-1")
+    n0 = rig.n_commands()
+    rig.pilot = None  # the server (or its link) is gone
+    ev = rig.wait_event("pilot", "disarmed: no pilot heartbeat for")
+    assert ev.severity == "alarm" and "(timeout 1 s)" in ev.text and "'L-1' of alice" in ev.text
+    _disarmed_with_zero_effort(rig, n0)
+    assert rig.ctrl.sup.state == "disarmed" and rig.ctrl.sup.reason.startswith("pilot: no pilot heartbeat")
+
+
+def test_a_pilot_stream_saying_nobody_disarms_at_once(rig):
+    rig.pilot = ("alice", "L-1")
+    rig.arm_under("L-1")
+    n0 = rig.n_commands()
+    rig.pilot = ("", "")  # the lease expired or was released
+    ev = rig.wait_event("pilot", "says nobody holds control")
+    assert ev.severity == "alarm" and ev.text.startswith("disarmed:")
+    _disarmed_with_zero_effort(rig, n0)
+
+
+def test_an_arm_under_a_lease_without_a_pilot_heartbeat_is_refused(rig):
+    n0 = rig.n_commands()
+    rig.op("arm", "L-9")  # no Pilot ever sent
+    ev = rig.wait_event("audit", "arm by test under lease 'L-9': refused")
+    assert "no pilot heartbeat" in ev.text and ev.severity == "warning"
+    rig.pilot = ("", "")  # a stream that says nobody: refused too
+    assert wait_until(lambda: rig.ctrl.pilot is not None, 10.0)
+    rig.op("arm", "L-9")
+    assert rig.wait_event("audit", "nobody holds control")
+    assert all(not c.armed for c in rig.commands_after(n0))
+
+
+def test_an_arm_without_a_lease_is_not_bound_to_the_pilot_stream(rig):
+    rig.op("arm")  # bus tools, uvms up --arm, tests: no lease, no Pilot needed
+    rig.wait_event("audit", "arm by test: accepted")
+    n0 = rig.n_commands()
+    rig.pilot = ("", "")  # even a stream that says nobody does not touch it
+    rig.wait_pilots(50)
+    time.sleep(1.5)  # and then silence for longer than the timeout
+    rig.pilot = None
+    time.sleep(1.5)
+    after = rig.commands_after(n0)
+    assert len(after) > 50 and all(c.armed for c in after) and not rig.find("pilot", "")
+
+
+def test_pilot_timeout_setting():
+    assert pilot_timeout_from_env({}) == 1.0
+    assert pilot_timeout_from_env({"UVMS_PILOT_TIMEOUT_S": "2.5"}) == 2.5
+    for bad in ("0", "-1", "soon", "inf"):
+        with pytest.raises(ValueError, match="UVMS_PILOT_TIMEOUT_S"):
+            pilot_timeout_from_env({"UVMS_PILOT_TIMEOUT_S": bad})
