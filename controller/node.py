@@ -285,8 +285,10 @@ class ControllerNode:
                     law = self.build(new)
                 except (ValueError, TypeError) as exc:
                     reasons = [str(exc)]
-            if law is not None and armed and self._last_inp is not None and self._t0 is not None:
-                reasons = check_live_change(law.params, self._last_e, self._last_inp.t_s - self._t0)
+            if law is not None and armed:  # while armed: the design checks and the current envelope
+                running = self._last_inp is not None and self._t0 is not None
+                reasons = check_live_change(law.params, self._last_e if running else None,
+                                            self._last_inp.t_s - self._t0 if running else None, new)
             accepted = law is not None and not reasons
             if accepted:
                 self.settings, self.law = new, law

@@ -5,6 +5,9 @@ A change is a set of dotted scenario paths (``performance.force.rho_inf``,
 the same typed models as a scenario file, and, while the controller runs, it must keep every
 current error strictly inside its *new* envelope at the current time (eq. 11): a change that
 would put the robot in breach the moment it lands is refused, with the channel and the numbers.
+While armed it must also pass the design checks of section 3 that a scenario passes before a run
+(:func:`design_check`: contact floor and force ceiling; ``controller.design.check_feasibility``),
+so that no live change makes the running design one the paper's conditions exclude (issue 6).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from .config import ControllerSettings
+from .design import check_feasibility
 from .performance import rho as rho_fn
 from .ppc import CHANNELS
 
@@ -23,6 +27,10 @@ from .ppc import CHANNELS
 SETTABLE = ("performance", "controller")
 #: keys that only a disarmed controller may change
 DISARMED_ONLY = ("controller.mode",)
+#: the horizon over which a live change's force envelope is checked against f_min and f_max, s
+DESIGN_HORIZON_S = 120.0
+#: the checks of check_feasibility that depend on the design only (not on the plant's start)
+DESIGN_CHECKS = ("contact-floor", "force-ceiling")
 
 
 def flatten(settings: ControllerSettings) -> dict[str, Any]:
@@ -108,9 +116,32 @@ def envelope_check(M_lower, M_upper, rho_inf, decay, e_now, t_since_start_s: flo
     return reasons
 
 
-def check_live_change(params_new, e_now: np.ndarray | None, t_since_start_s: float | None) -> list[str]:
-    """The envelope check of a rebuilt PPCParams against the current errors (none when idle)."""
+def design_check(settings: ControllerSettings, params, *, horizon_s: float = DESIGN_HORIZON_S) -> list[str]:
+    """Reasons why the design of ``settings`` (its rebuilt PPCParams ``params``) fails a design
+    check of section 3 that a scenario must pass before a run (``uvms run`` refuses a design on
+    the same checks), one per failed error-level check of :data:`DESIGN_CHECKS`: the contact floor
+    and the force ceiling of eqs. (11)-(12), f_d(t) - M_lower rho_f(t) > f_min and
+    f_d(t) + M_upper rho_f(t) < f_max over [0, horizon_s], from the envelope's start (a reset
+    starts it again). Warnings (table 4's equality at t = 0 only, DESIGN finding 8) do not refuse.
+    The initial-envelope checks are the current errors' business (:func:`envelope_check`)."""
+    from .references import compile_reference
+
+    ref = compile_reference(settings.reference)
+    perf = settings.performance
+    report = check_feasibility(
+        M_lower=params.M_lower, M_upper=params.M_upper, rho_inf=params.rho_inf, decay=params.decay,
+        e0=np.zeros(6), force_min_N=perf.force_min_N, force_max_N=perf.force_max_N,
+        f_d=lambda t: ref(t).f_d_N, duration_s=horizon_s, dt_s=settings.control_period_s, n_samples=4001)
+    return [f"design {v.name} ({v.channel}): {v.detail}" for v in report.violations if v.name in DESIGN_CHECKS]
+
+
+def check_live_change(params_new, e_now: np.ndarray | None, t_since_start_s: float | None,
+                      settings_new: ControllerSettings | None = None) -> list[str]:
+    """Why a rebuilt PPCParams may not replace the running one: the design checks of
+    ``settings_new`` (:func:`design_check`, when given) and the envelope check against the
+    current errors (none when idle)."""
+    reasons = design_check(settings_new, params_new) if settings_new is not None else []
     if e_now is None or t_since_start_s is None:
-        return []
-    return envelope_check(params_new.M_lower, params_new.M_upper, params_new.rho_inf,
-                          params_new.decay, e_now, t_since_start_s)
+        return reasons
+    return reasons + envelope_check(params_new.M_lower, params_new.M_upper, params_new.rho_inf,
+                                    params_new.decay, e_now, t_since_start_s)

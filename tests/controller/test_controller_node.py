@@ -1,5 +1,6 @@
-"""The controller node and the pilot stream, over real Zenoh sessions on loopback: an arm under a
-lease follows the Pilot heartbeats (contract section 5), an arm without one does not.
+"""The controller node over real Zenoh sessions on loopback: an arm under a lease follows the
+Pilot heartbeats (contract section 5), an arm without one does not; a live parameter change while
+armed passes the design checks and the envelope check or is refused with the reasons.
 
 The test process plays the plant (States at about 200 Hz: the tool resting on the path's start at
 the desired force, so the law stays inside every envelope) and the console server (Pilot
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from _ctrl_helpers import wait_until
 
-from uvms.bus.messages import Command, Event, Ops, Pilot, State
+from uvms.bus.messages import Command, Event, Ops, ParamsRequest, Pilot, State
 from uvms.bus.session import BusConfig, BusNode, free_port
 from uvms.controller.config import ReferenceConfig, SinePathConfig
 from uvms.controller.kinematics import robot_description, tool_pose
@@ -208,6 +209,20 @@ def test_an_arm_without_a_lease_is_not_bound_to_the_pilot_stream(rig):
     time.sleep(1.5)
     after = rig.commands_after(n0)
     assert len(after) > 50 and all(c.armed for c in after) and not rig.find("pilot", "")
+
+
+def test_a_live_change_while_armed_must_pass_the_design_checks(rig):
+    rig.op("arm")
+    rig.wait_event("audit", "arm by test: accepted")
+    ask = lambda **ch: rig.bus.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="set", by="test",  # noqa: E731
+                                                             changes=ch), timeout_s=20.0)
+    before = rig.bus.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=20.0).params
+    refused = ask(**{"performance.force.M_upper": 1.2})  # f_d + 1.2 rho_f(0) = 5.2 N > f_max = 5 N
+    assert not refused.accepted and refused.reasons[0].startswith("design force-ceiling (f)")
+    assert refused.params == before  # nothing changed
+    ok = ask(**{"performance.force.M_upper": 0.999})
+    assert ok.accepted and ok.params["performance.force.M_upper"] == 0.999
+    assert all(c.armed for c in rig.commands_after(rig.n_commands() - 5))
 
 
 def test_pilot_timeout_setting():
