@@ -27,7 +27,7 @@ from pathlib import Path
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 
-__all__ = ["UserStore", "UserError", "ROLES", "MIN_PASSWORD", "default_users_path", "valid_name",
+__all__ = ["UserStore", "UserError", "Session", "SessionStore", "ROLES", "MIN_PASSWORD", "default_users_path", "valid_name",
            "check_password"]
 
 ROLES = ("viewer", "operator", "admin")
@@ -241,3 +241,70 @@ class UserStore:
                 return None
             return self.add("admin", "admin")
 
+
+
+# ----------------------------------------------------------------------------------------------
+# sessions (pure: every time is an argument)
+
+
+class Session:
+    """One login: an unguessable id (the cookie), its CSRF token, the user, its times (s)."""
+
+    __slots__ = ("id", "csrf", "user", "created", "seen")
+
+    def __init__(self, user: str, now: float):
+        self.id = secrets.token_urlsafe(32)
+        self.csrf = secrets.token_urlsafe(32)
+        self.user = user
+        self.created = now
+        self.seen = now
+
+
+class SessionStore:
+    """Sessions by id; a session ends after ``idle_s`` unused or ``max_age_s`` after its login."""
+
+    def __init__(self, *, idle_s: float = 8 * 3600.0, max_age_s: float = 24 * 3600.0, max_sessions: int = 1000):
+        self.idle_s, self.max_age_s, self.max_sessions = idle_s, max_age_s, max_sessions
+        self._by_id: dict[str, Session] = {}
+        self._lock = threading.Lock()
+
+    def create(self, user: str, now: float) -> Session:
+        s = Session(user, now)
+        with self._lock:
+            self._prune(now)
+            if len(self._by_id) >= self.max_sessions:  # the least recently used one goes
+                oldest = min(self._by_id.values(), key=lambda x: x.seen)
+                del self._by_id[oldest.id]
+            self._by_id[s.id] = s
+        return s
+
+    def get(self, sid: str | None, now: float) -> Session | None:
+        """The live session of id ``sid`` (touched), or None."""
+        if not sid:
+            return None
+        with self._lock:
+            s = self._by_id.get(sid)
+            if s is None:
+                return None
+            if now - s.seen > self.idle_s or now - s.created > self.max_age_s:
+                del self._by_id[sid]
+                return None
+            s.seen = now
+            return s
+
+    def drop(self, sid: str) -> Session | None:
+        with self._lock:
+            return self._by_id.pop(sid, None)
+
+    def drop_user(self, user: str) -> list[Session]:
+        """End every session of ``user`` (removed, or a password reset by an admin)."""
+        with self._lock:
+            gone = [s for s in self._by_id.values() if s.user == user]
+            for s in gone:
+                del self._by_id[s.id]
+        return gone
+
+    def _prune(self, now: float) -> None:
+        for sid in [k for k, s in self._by_id.items()
+                    if now - s.seen > self.idle_s or now - s.created > self.max_age_s]:
+            del self._by_id[sid]

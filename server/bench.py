@@ -13,6 +13,11 @@ server dropped for them (drop-oldest queues); for both runs, the real-time loop'
 (a control sample that overran its period, as ``uvms bench bus`` counts them) and the samples the
 plant's watchdog had to make safe (goal: no more with the clients than without). Benchmarks
 measure; tests never assert times. The machine is shared: run it on a quiet one.
+
+The console runs behind its login (docs/security.md): the bench writes a throwaway users file
+with one viewer into its temporary directory, logs in with httpx and gives the clients that
+session's cookie (``UVMS_BENCH_COOKIE`` in their environment, not on a command line) and the
+server's own Origin.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import json
 import os
 import platform
 import re
+import secrets
 import shutil
 import signal
 import subprocess
@@ -35,12 +41,12 @@ __all__ = ["bench_console", "swarm"]
 _PLANT = re.compile(r"plant: (\d+) samples, (\d+) safe, (\d+) commands, (\d+) deadline misses")
 
 
-async def _client(url: str, seconds: float, out: dict) -> None:
+async def _client(url: str, seconds: float, out: dict, headers: dict | None = None) -> None:
     import websockets
 
     frames = samples = nbytes = 0
     t_first = None
-    async with websockets.connect(url, max_size=None) as ws:
+    async with websockets.connect(url, max_size=None, additional_headers=headers) as ws:
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             try:
@@ -56,15 +62,20 @@ async def _client(url: str, seconds: float, out: dict) -> None:
     out.update(frames=frames, samples=samples, bytes=nbytes, span_s=span)
 
 
-async def _swarm(url: str, n: int, seconds: float) -> list[dict]:
+async def _swarm(url: str, n: int, seconds: float, headers: dict | None) -> list[dict]:
     outs = [dict() for _ in range(n)]
-    await asyncio.gather(*[_client(f"{url}?name=bench{i}", seconds, outs[i]) for i in range(n)])
+    await asyncio.gather(*[_client(f"{url}?name=bench{i}", seconds, outs[i], headers) for i in range(n)])
     return outs
 
 
-def swarm(url: str, n: int, seconds: float) -> list[dict]:
-    """Run ``n`` telemetry clients for ``seconds``; their counts."""
-    return asyncio.run(_swarm(url, n, seconds))
+def swarm(url: str, n: int, seconds: float, cookie: str | None = None) -> list[dict]:
+    """Run ``n`` telemetry clients for ``seconds`` (logged in with session ``cookie``, with the
+    server's own Origin); their counts."""
+    headers = None
+    if cookie:
+        origin = url.replace("ws://", "http://", 1).replace("wss://", "https://", 1).split("/ws/")[0]
+        headers = {"Origin": origin, "Cookie": f"uvms_session={cookie}"}
+    return asyncio.run(_swarm(url, n, seconds, headers))
 
 
 def _background() -> None:
@@ -107,36 +118,43 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
     desc = description if isinstance(description, str) else json.dumps(description)
     work = Path(tempfile.mkdtemp(prefix="uvms-bench-console-"))
     url = f"http://127.0.0.1:{http_port}"
+    from .auth import UserStore
+
+    password = UserStore(work / "users.toml").add("bench", "viewer", secrets.token_urlsafe(16))
     server = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", desc, "--port", str(http_port),
                                "--recordings", str(work / "recordings"), "--frame-hz", str(frame_hz),
+                               "--users", str(work / "users.toml"), "--audit", str(work / "audit.jsonl"),
                                "--listen", ep, "--connect", ep], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.DEVNULL, text=True, cwd=work)
+    http = httpx.Client(base_url=url, timeout=5)
     result: dict = {"bench": "console", "scenario": scenario, "clients": clients, "seconds": seconds,
                     "frame_hz": frame_hz}
     try:
         line = server.stdout.readline()
         if "uvms console:" not in line:
             raise RuntimeError(f"the console did not start: {line!r}")
-        _wait(lambda: httpx.get(url + "/api/status", timeout=2).status_code == 200, 60)
+        _wait(lambda: http.post("/api/login", json={"username": "bench", "password": password}).status_code == 200,
+              60)
+        env_swarm = dict(env, UVMS_BENCH_COOKIE=http.cookies.get("uvms_session") or "")
 
         def run(n_clients: int) -> dict:
             ctrl = subprocess.Popen(uvms + ["controller", "--scenario", scenario, "--arm", *peer], env=env,
                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
             try:
-                _wait(lambda: httpx.get(url + "/api/status", timeout=2).json()["links"]["controller_alive"], 60)
+                _wait(lambda: http.get("/api/status").json()["links"]["controller_alive"], 60)
                 plant = subprocess.Popen(uvms + ["sim", "--scenario", scenario, "--duration", repr(seconds), *peer],
                                          env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
                 sw = None
                 if n_clients:
                     sw = subprocess.Popen([sys.executable, "-m", "uvms.server.bench", "swarm",
                                            url.replace("http", "ws") + "/ws/telemetry", str(n_clients),
-                                           repr(seconds)], env=env, stdout=subprocess.PIPE, text=True,
+                                           repr(seconds)], env=env_swarm, stdout=subprocess.PIPE, text=True,
                                           # the clients stand in for browsers on other machines: on
                                           # this one they must not take the loop's CPU
                                           preexec_fn=_background)
                 try:
                     out, _ = plant.communicate(timeout=seconds + 120)
-                    status = httpx.get(url + "/api/status", timeout=5).json()
+                    status = http.get("/api/status").json()
                     per = json.loads(sw.communicate(timeout=60)[0]) if sw is not None else []
                 finally:
                     for p in (plant, sw):
@@ -181,6 +199,7 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
         except subprocess.TimeoutExpired:
             server.kill()
             server.wait()
+        http.close()
         shutil.rmtree(work, ignore_errors=True)
     w, wo = result["with_clients"], result["without_clients"]
     result["goals"] = {"per_client_frames_hz": 30.0, "misses_with_clients_at_most_without": True}
@@ -221,7 +240,8 @@ def _wait(pred, timeout_s: float) -> None:
 
 if __name__ == "__main__":  # the client swarm, in its own process
     if len(sys.argv) == 5 and sys.argv[1] == "swarm":
-        print(json.dumps(swarm(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))))
+        print(json.dumps(swarm(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]),
+                               os.environ.get("UVMS_BENCH_COOKIE") or None)))
     else:
         print("usage: python -m uvms.server.bench swarm WS_URL N SECONDS", file=sys.stderr)
         sys.exit(2)

@@ -1,9 +1,11 @@
 """Run one console: ``python -m uvms.server --description FILE [bus flags] [--port N]``.
 
 Joins the bus (``server.node``), starts viser on 127.0.0.1 (``server.scene``), the live recorder
-(``server.recorder``) and the web application (``server.app``) under uvicorn, prints
+(``server.recorder``) and the web application (``server.app``) under uvicorn behind the security
+layer (``server.security``: the users file, sessions, the pilot lease, the audit log), prints
 ``uvms console: http://HOST:PORT/`` once the port is listening, and stops everything on SIGINT
-or SIGTERM.
+or SIGTERM. On a first start (no users file) it creates the file with user ``admin`` and prints
+its one-time password first (``uvms console: first start: ...``).
 """
 
 from __future__ import annotations
@@ -22,13 +24,35 @@ SNDBUF_BYTES = 256 * 1024
 
 
 def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: Path | None = None,
-          viser: bool = True, frame_hz: float = 50.0, record: bool = True, stream=sys.stdout) -> int:
+          viser: bool = True, frame_hz: float = 50.0, record: bool = True, stream=sys.stdout,
+          users_file: Path | None = None, audit_file: Path = Path("runs/audit.jsonl"), lease_s: float = 3.0,
+          allowed_origins: tuple[str, ...] = (), secure_cookies: bool = False) -> int:
     import uvicorn
 
     from .app import create_app
+    from .audit import AuditLog
+    from .auth import UserStore, default_users_path
     from .node import ConsoleBus
+    from .security import Security
 
+    users = UserStore(users_file or default_users_path())
+    first = users.ensure_first_admin()
+    if first is not None:
+        print(f'uvms console: first start: created user "admin" with one-time password {first} ({users.path}); '
+              "log in and choose a new one", file=stream, flush=True)
+    audit = AuditLog(audit_file)
     console = ConsoleBus(bus, desc)
+
+    def armed() -> bool:
+        tel = console.telemetry
+        return tel is not None and tel.controller_state in ("armed", "breach-safe")
+
+    sec = Security(users, audit, lease_s=lease_s, secure_cookies=secure_cookies, allowed_origins=allowed_origins,
+                   sim_time=console.sim_time, armed=armed,
+                   disarm=lambda by, lease, wait: console.send_op("disarm", by, wait_s=3.0 if wait else 0.0,
+                                                                  lease=lease))
+    audit.add_listener(console.notify_audit)
+    console.run_pilot(sec.tick)
     scene = None
     recorder = None
     try:
@@ -42,7 +66,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
             from .recorder import LiveRecorder
 
             recorder = LiveRecorder(console, Path(recordings_dir))
-        app = create_app(console, recordings_dir=Path(recordings_dir) if recordings_dir else None,
+        app = create_app(console, sec, recordings_dir=Path(recordings_dir) if recordings_dir else None,
                          viser_port=viser_port, frame_hz=frame_hz, scene=scene, recorder=recorder)
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -64,6 +88,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         if scene is not None:
             scene.close()
         console.close()
+        audit.close()
     return 0
 
 
@@ -113,8 +138,22 @@ def main(argv=None) -> int:
     p.add_argument("--nice", type=int, default=10, metavar="N",
                    help="lower this process's CPU priority by N (default 10): on a shared machine the "
                         "console yields to the real-time plant and controller; 0 keeps it")
+    p.add_argument("--users", metavar="FILE", help="the users file (default $XDG_CONFIG_HOME/uvms/users.toml; "
+                                                    "created with a one-time admin password when absent)")
+    p.add_argument("--audit", default="runs/audit.jsonl", metavar="FILE",
+                   help="the append-only audit log, JSON lines (default runs/audit.jsonl)")
+    p.add_argument("--lease-s", type=_positive, default=3.0, metavar="S",
+                   help="a pilot lease not renewed for S seconds expires and the robot is disarmed (default 3)")
+    p.add_argument("--allowed-origin", action="append", default=[], metavar="ORIGIN",
+                   help="another origin (scheme://host[:port]) whose pages may use this console, e.g. a "
+                        "reverse proxy's public address; repeatable")
+    p.add_argument("--secure-cookies", action="store_true",
+                   help="mark the session cookie Secure (behind a TLS reverse proxy)")
     add_bus_arguments(p)
     args = p.parse_args(argv)
+    for o in args.allowed_origin:
+        if not o.startswith(("http://", "https://")) or o.rstrip("/").count("/") != 2:
+            p.error(f"--allowed-origin {o!r}: scheme://host[:port], e.g. https://console.example.org")
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     if args.nice > 0:
         # the console is a best-effort consumer of telemetry: the control loop must not wait on it
@@ -125,5 +164,24 @@ def main(argv=None) -> int:
     except (OSError, ValueError) as e:
         print(f"uvms console: {e}", file=sys.stderr)
         return 2
-    return serve(bus, desc, host=args.host, port=args.port, recordings_dir=Path(args.recordings),
-                 viser=not args.no_3d, frame_hz=args.frame_hz, record=not args.no_record)
+    from .auth import UserError
+
+    try:
+        return serve(bus, desc, host=args.host, port=args.port, recordings_dir=Path(args.recordings),
+                     viser=not args.no_3d, frame_hz=args.frame_hz, record=not args.no_record,
+                     users_file=Path(args.users) if args.users else None, audit_file=Path(args.audit),
+                     lease_s=args.lease_s, allowed_origins=tuple(args.allowed_origin),
+                     secure_cookies=args.secure_cookies)
+    except UserError as e:  # a broken users file
+        print(f"uvms console: {e}", file=sys.stderr)
+        return 2
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v

@@ -8,8 +8,12 @@ joining it with the latest truth, state and command, stamped with the source tim
 websocket fan-out (``server.app``) takes the pending samples at its own rate; nothing here waits
 on a browser.
 
-Listeners (``add_listener``) get every bus event and every operator command (the recorder writes
-both); ``wait_event`` lets a REST handler wait for the controller's verdict on an op or a
+It also publishes the pilot stream (``Pilot``, 5 Hz, always: who holds the lease, or nobody),
+from a thread of its own asking the web layer's lease (``run_pilot``): the controller disarms a
+lease-bound arm when the stream stops or says nobody.
+
+Listeners (``add_listener``) get every bus event, every operator command and every audit entry
+(the recorder writes them); ``wait_event`` lets a REST handler wait for the controller's verdict on an op or a
 reference (its ``audit`` / ``reference`` events).
 """
 
@@ -30,6 +34,7 @@ from uvms.bus.messages import (
     Ops,
     OrientationReference,
     ParamsReply,
+    Pilot,
     ParamsRequest,
     Reference,
     State,
@@ -81,7 +86,9 @@ class ConsoleBus:
         self._sinks: list[Callable[[dict], None]] = []
         self.reference: Reference = _initial_reference(desc)
         self.paused = False
-        self.pilot: dict | None = None
+        self.last_command: dict | None = None  # who commanded last, and when (wall)
+        self._pilot_stop = threading.Event()
+        self._pilot_thread: threading.Thread | None = None
         self._rtf = 0.0
         self._rtf_mark: tuple[float, float] | None = None  # (wall, t_s)
         self.node = BusNode(cfg, on_bad=self._on_bad)
@@ -89,6 +96,7 @@ class ConsoleBus:
         self.pub_ops = n.publisher("ops")
         self.pub_ref = n.publisher("reference")
         self.pub_events = n.publisher("events")
+        self.pub_pilot = n.publisher("pilot")
         n.subscribe("telemetry", self._on_telemetry)
         n.subscribe("truth", self._on_truth)
         n.subscribe("state", self._on_state)
@@ -100,11 +108,42 @@ class ConsoleBus:
     # -- lifecycle --------------------------------------------------------------------------------
 
     def close(self) -> None:
+        self._pilot_stop.set()
+        if self._pilot_thread is not None:
+            self._pilot_thread.join(timeout=2.0)
         self.node.close()
 
+    def run_pilot(self, provider: Callable[[], tuple[str, str, float]], hz: float = 5.0) -> None:
+        """Publish ``Pilot(holder, lease, ttl_s) = provider()`` at ``hz`` from a thread (the
+        provider also expires silent leases: it runs even when nothing else does)."""
+
+        def loop() -> None:
+            period = 1.0 / hz
+            next_t = time.monotonic()
+            while not self._pilot_stop.is_set():
+                try:
+                    holder, lease, ttl = provider()
+                    self.pub_pilot.put(Pilot(robot=self.robot, t_s=self.sim_time(),
+                                             seq=self.pub_pilot.next_seq(), holder=holder, lease=lease,
+                                             ttl_s=max(0.0, ttl)))
+                except Exception:  # the stream must go on (its silence disarms the robot)
+                    log.exception("pilot stream failed")
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay < -1.0:
+                    next_t, delay = time.monotonic(), 0.0
+                self._pilot_stop.wait(max(0.0, delay))
+
+        self._pilot_thread = threading.Thread(target=loop, name="console-pilot", daemon=True)
+        self._pilot_thread.start()
+
+    def notify_audit(self, entry: dict) -> None:
+        """Hand an audit entry to the listeners (the recorder's ``audit`` text log)."""
+        self._notify("audit", entry)
+
     def add_listener(self, fn: Callable[[str, dict], None]) -> None:
-        """``fn(kind, item)``: kind "event" (a bus event as a dict) or "command" (an operator
-        command as a dict); runs on the caller's thread: must not block."""
+        """``fn(kind, item)``: kind "event" (a bus event as a dict), "command" (an operator
+        command as a dict) or "audit" (an audit entry); runs on the caller's thread: must not block."""
         self._listeners.append(fn)
 
     def add_sample_sink(self, fn: Callable[[dict], None]) -> None:
@@ -291,7 +330,7 @@ class ConsoleBus:
             "paused": self.paused,
             "breach": bool(tel.breach) if tel is not None else False,
             "alarms": self.alarms(),
-            "pilot": self.pilot,
+            "last_command": self.last_command,
             "bad_messages": {k[4:]: v for k, v in self._counts.items() if k.startswith("bad:")},
         }
 
@@ -299,7 +338,7 @@ class ConsoleBus:
 
     def _command_event(self, text: str, by: str, **extra: Any) -> None:
         """Say what the operator asked on the bus (an audit event) and to the listeners."""
-        self.pilot = {"by": by, "wall": time.time()}
+        self.last_command = {"by": by, "wall": time.time()}
         item = {"t_s": self.sim_time(), "by": by, "text": text, **extra}
         self._notify("command", item)
         try:
@@ -309,18 +348,22 @@ class ConsoleBus:
         except Exception:
             log.exception("could not publish the operator event")
 
-    def send_op(self, op: str, by: str, wait_s: float = 3.0) -> dict:
-        """Publish an Ops; for controller ops wait for its audit verdict. Returns
-        {"op", "accepted": bool | None, "text"}."""
+    def send_op(self, op: str, by: str, wait_s: float = 3.0, lease: str = "") -> dict:
+        """Publish an Ops (under ``lease``, the pilot's, "" for none); for controller ops wait up
+        to ``wait_s`` for its audit verdict (0: do not wait). Returns {"op", "accepted": bool |
+        None, "text"}."""
         after = self.last_event_id()
-        msg = Ops(robot=self.robot, t_s=self.sim_time(), seq=self.pub_ops.next_seq(), op=op, by=by)
+        msg = Ops(robot=self.robot, t_s=self.sim_time(), seq=self.pub_ops.next_seq(), op=op, by=by, lease=lease)
         self.pub_ops.put(msg)
         self._command_event(f"op {op}", by, op=op)
         if op in ("pause", "resume"):
             self.paused = op == "pause"
-        prefix = f"{op} by {by}:"
+        if wait_s <= 0:
+            return {"op": op, "accepted": None, "text": "sent"}
+        # the controller's verdict: "<op> by <by>[ under lease '<id>']: accepted|refused (...)"
+        prefixes = (f"{op} by {by}:", f"{op} by {by} under lease ")
         ev = self.wait_event(lambda e: e["kind"] == "audit" and e["source"] == "controller"
-                             and e["text"].startswith(prefix), after, wait_s)
+                             and e["text"].startswith(prefixes), after, wait_s)
         if ev is None:
             return {"op": op, "accepted": None, "text": "no verdict from the controller within "
                                                         f"{wait_s:g} s"}

@@ -4,8 +4,9 @@ Every live run is recorded to ``<dir>/live-<UTC time>-<scenario>.rrd`` with the 
 offline runs (``uvms.record.build_blueprint``) and the same entities on the same ``sim_time``
 timeline (the plant's source time): ``force/...``, ``errors/<c>/...``, ``velocity/<i>/...``,
 ``effort/tau_<i>`` (zeta order), ``thrusters/u_<j>``, ``world/...`` (vehicle, hull, thrusters, arm,
-tool, target, contact force, panel, desired path) and ``events``: every bus event and every
-operator command (who, what, the controller's verdict) as a text log. A sidecar
+tool, target, contact force, panel, desired path), ``events``: every bus event and every
+operator command (who, what, the controller's verdict) as a text log, and ``audit``: every audit
+entry (server.audit: who, what, accepted or refused and why) as a text log. A sidecar
 ``<name>.json`` says the scenario, the start, the duration, the sample count and whether the run
 is still being written.
 
@@ -248,9 +249,11 @@ class _Run:
                 v = thr[:, :, None] * D[None] * (0.5 * d.hull_m[0] / tmax)
                 rec.send_columns("world/vehicle/thrusters", indexes=[idx],
                                  columns=rr.Arrows3D.columns(vectors=v.reshape(-1, 3)).partition(np.full(K, len(D))))
-        if texts:
-            rec.send_columns("events", indexes=[_time([x[0] for x in texts])],
-                             columns=rr.TextLog.columns(text=[x[1] for x in texts], level=[x[2] for x in texts]))
+        for entity in ("events", "audit"):
+            mine = [x for x in texts if x[3] == entity]
+            if mine:
+                rec.send_columns(entity, indexes=[_time([x[0] for x in mine])],
+                                 columns=rr.TextLog.columns(text=[x[1] for x in mine], level=[x[2] for x in mine]))
         self.draw_path()
         self.write_side(active=True)
 
@@ -296,7 +299,14 @@ class LiveRecorder:
 
     def _on_item(self, kind: str, item: dict) -> None:
         t = float(item.get("t_s") or self.console.sim_time())
-        if kind == "command":
+        entity = "events"
+        if kind == "audit":
+            entity = "audit"
+            who = item.get("who") or "anonymous"
+            text = (f"[{item.get('outcome')}] {who} ({item.get('role') or '-'}, {item.get('ip') or '-'}): "
+                    f"{item.get('what')}" + (f": {item['why']}" if item.get("why") else ""))
+            level = "INFO" if item.get("outcome") == "accepted" else "WARN"
+        elif kind == "command":
             text = f"[operator] {item.get('by', '?')}: {item.get('text', '')}"
             level = "INFO"
         else:
@@ -307,7 +317,7 @@ class LiveRecorder:
             if item.get("kind") == "liveliness" and "plant lost" in item.get("text", ""):
                 self._plant_lost = True
         with self._lock:
-            self._texts.append((t, text, level))
+            self._texts.append((t, text, level, entity))
 
     # -- the loop ------------------------------------------------------------------------------------
 

@@ -1,16 +1,24 @@
 """A real console system for the server and browser tests: the console server (``python -m
 uvms.server``, real uvicorn), the controller and the plant as processes on a private loopback
-rendezvous (free ports), every process stopped and reaped at the end."""
+rendezvous (free ports), every process stopped and reaped at the end.
+
+The server starts with a users file of known users (:attr:`ConsoleSystem.USERS`) and its own
+audit file; ``sys_.login(name)`` gives an :class:`httpx.Client` holding that user's session whose
+``.command(...)`` adds the CSRF token, the client id, the sequence number and the time that every
+state-changing request needs (docs/security.md)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import selectors
 import signal
 import subprocess
 import sys
+import threading
 import time
+import uuid
 from pathlib import Path
 
 import httpx
@@ -18,20 +26,132 @@ import httpx
 from uvms.bus.session import free_port
 from uvms.nodes import console_description
 from uvms.scenario import load_scenario
+from uvms.server.auth import UserStore
 
 UVMS = Path(sys.executable).with_name("uvms")
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 ROOT = Path(__file__).resolve().parents[2]
 
 
+class Client(httpx.Client):
+    """One logged-in browser stand-in: the session cookie, its CSRF token, a client id and a
+    sequence counter (``sys_.login(name)``)."""
+
+    def __init__(self, base_url: str, *, origin: str, **kw):
+        super().__init__(base_url=base_url, timeout=kw.pop("timeout", 10.0), **kw)
+        self.origin = origin
+        self.client_id = uuid.uuid4().hex[:16]
+        self.seq = 0
+        self.csrf = ""
+        self.user = ""
+        self.role = ""
+        self.offset_ms = 0.0  # server clock - ours, from the login answer
+        self._beat: threading.Thread | None = None
+        self._beat_stop = threading.Event()
+
+    def login(self, name: str, password: str) -> httpx.Response:
+        r = self.post("/api/login", json={"username": name, "password": password},
+                      headers={"Origin": self.origin})
+        if r.status_code == 200:
+            self._session(r.json())
+        return r
+
+    def _session(self, body: dict) -> None:
+        self.csrf = body["csrf"]
+        self.user, self.role = body["user"], body["role"]
+        self.offset_ms = body["server_ms"] - time.time() * 1e3
+
+    def server_ms(self) -> float:
+        return time.time() * 1e3 + self.offset_ms
+
+    def headers_for(self, seq: int | None = None, sent_ms: float | None = None,
+                    client_id: str | None = None) -> dict:
+        """The hygiene headers of one command (the next sequence number unless ``seq``)."""
+        if seq is None:
+            self.seq += 1
+            seq = self.seq
+        return {"X-CSRF-Token": self.csrf, "X-Client-Id": client_id or self.client_id, "X-Seq": str(seq),
+                "X-Sent-Ms": str(int(self.server_ms() if sent_ms is None else sent_ms)),
+                "Origin": self.origin}
+
+    def command(self, method: str, path: str, json=None, seq: int | None = None, sent_ms: float | None = None,
+                client_id: str | None = None, **kw) -> httpx.Response:
+        """A state-changing request with the CSRF, client id, sequence and time headers."""
+        headers = {**self.headers_for(seq, sent_ms, client_id), **kw.pop("headers", {})}
+        return self.request(method, path, json=json, headers=headers, **kw)
+
+    def take_lease(self) -> dict:
+        """Request the pilot lease (granted when free or already ours); its pilot block."""
+        r = self.command("POST", "/api/lease/request")
+        if r.status_code != 200 or not r.json().get("granted"):
+            raise RuntimeError(f"{self.user}: lease not granted: {r.status_code} {r.text}")
+        return r.json()["pilot"]
+
+    def heartbeat(self) -> httpx.Response:
+        return self.command("POST", "/api/lease/heartbeat")
+
+    def keep_lease(self, period_s: float = 0.5) -> None:
+        """Renew the lease in the background as the page does: a heartbeat message every
+        ``period_s`` on a telemetry websocket of its own (until ``stop_heartbeats``)."""
+        if self._beat is not None and self._beat.is_alive():
+            return
+        self._beat_stop.clear()
+        url = str(self.base_url).replace("http", "ws", 1).rstrip("/") + "/ws/telemetry?name=heartbeat"
+        msg = json.dumps({"type": "heartbeat", "client": self.client_id})
+
+        async def beat() -> None:
+            import websockets
+
+            async with websockets.connect(url, additional_headers=self.ws_headers(), max_size=None) as ws:
+                async def drain() -> None:
+                    async for _ in ws:
+                        pass
+
+                reader = asyncio.ensure_future(drain())
+                try:
+                    while not self._beat_stop.is_set():
+                        await ws.send(msg)
+                        await asyncio.sleep(period_s)
+                finally:
+                    reader.cancel()
+
+        self._beat = threading.Thread(target=lambda: asyncio.run(beat()), daemon=True, name="heartbeat")
+        self._beat.start()
+
+    def stop_heartbeats(self) -> None:
+        self._beat_stop.set()
+        if self._beat is not None:
+            self._beat.join(timeout=5.0)
+            self._beat = None
+
+    def close(self) -> None:
+        self.stop_heartbeats()
+        super().close()
+
+    def ws_headers(self, origin: str | None = None) -> dict:
+        """Handshake headers of a websocket of this session (its cookie, the server's Origin)."""
+        return {"Origin": origin or self.origin, "Cookie": f"uvms_session={self.cookies.get('uvms_session', '')}"}
+
+
 class ConsoleSystem:
-    """``with ConsoleSystem(tmp) as sys_: sys_.url, sys_.get(...)``."""
+    """``with ConsoleSystem(tmp) as sys_: sys_.url, sys_.login("op").command(...)``."""
+
+    #: the known users written before the server starts: name -> (role, password)
+    USERS = {"admin": ("admin", "admin-pass-123"), "op": ("operator", "op-pass-12345"),
+             "op2": ("operator", "op2-pass-12345"), "viewer": ("viewer", "viewer-pass-123")}
 
     def __init__(self, workdir: Path, scenario: str = "tank", duration_s: float = 900.0,
                  viser: bool = True, record: bool = True, arm: bool = True, plant: bool = True,
                  extra_server_args: tuple[str, ...] = (), command_timeout_periods: float = 30.0,
-                 lockstep: bool = True):
+                 lockstep: bool = True, users: dict[str, tuple[str, str]] | None = None,
+                 lease_s: float = 3.0):
         self.workdir = Path(workdir)
+        self.users = dict(self.USERS if users is None else users)
+        self.lease_s = lease_s
+        self.users_file = self.workdir / "users.toml"
+        self.audit_file = self.workdir / "audit.jsonl"
+        self._admin: Client | None = None
+        self._clients: list[Client] = []
         self.scenario = scenario
         self.duration_s = duration_s
         self.viser = viser
@@ -72,8 +192,14 @@ class ConsoleSystem:
         desc = self.workdir / "description.json"
         desc.write_text(json.dumps(console_description(load_scenario(self.scenario))))
         ep = f"tcp/127.0.0.1:{self.bus_port}"
+        if self.users and not self.users_file.exists():
+            store = UserStore(self.users_file)
+            for name, (role, password) in self.users.items():
+                store.add(name, role, password)
         cmd = [sys.executable, "-m", "uvms.server", "--description", str(desc), "--port", str(self.http_port),
-               "--recordings", str(self.recordings), "--listen", ep, "--connect", ep, *self.extra]
+               "--recordings", str(self.recordings), "--listen", ep, "--connect", ep,
+               "--users", str(self.users_file), "--audit", str(self.audit_file), "--lease-s", repr(self.lease_s),
+               *self.extra]
         if not self.viser:
             cmd.append("--no-3d")
         if not self.record:
@@ -81,10 +207,14 @@ class ConsoleSystem:
         server = self._spawn("server", cmd)
         deadline = time.monotonic() + 60.0
         line = ""
+        self.first_lines: list[str] = []
         while time.monotonic() < deadline and "uvms console: http://" not in line:
+            if line:
+                self.first_lines.append(line)
             line = _readline(server, max(0.1, deadline - time.monotonic()))
             if not line and server.poll() is not None:
                 break
+        self.first_lines.append(line)
         if "uvms console: http://" not in line:
             self.stop()
             raise RuntimeError(f"console did not start: {line!r} {self.logs['server'].read_text()}")
@@ -118,6 +248,10 @@ class ConsoleSystem:
             p.stdout.close()
 
     def stop(self) -> None:
+        for c in self._clients:
+            c.close()
+        self._clients.clear()
+        self._admin = None
         for name in ("plant", "controller", "server"):
             self.stop_process(name)
 
@@ -138,8 +272,35 @@ class ConsoleSystem:
     def post(self, path: str, body: dict, **kw) -> httpx.Response:
         return httpx.post(self.url + path, json=body, timeout=kw.pop("timeout", 10.0), **kw)
 
+    def client(self) -> Client:
+        """A client with no session yet (``.login(name, password)`` gives it one)."""
+        c = Client(self.url, origin=self.url)
+        self._clients.append(c)
+        return c
+
+    def login(self, name: str, password: str | None = None) -> Client:
+        """A client logged in as ``name`` (password from the users table unless given)."""
+        c = self.client()
+        r = c.login(name, password if password is not None else self.users[name][1])
+        if r.status_code != 200:
+            raise RuntimeError(f"login of {name} failed: {r.status_code} {r.text}")
+        return c
+
+    def admin(self) -> Client:
+        """The helper's own admin session (status polling, arming for the tests)."""
+        if self._admin is None:
+            name = next(n for n, (role, _) in self.users.items() if role == "admin")
+            self._admin = self.login(name)
+        return self._admin
+
+    def audit(self) -> list[dict]:
+        """The audit file's entries, oldest first."""
+        if not self.audit_file.exists():
+            return []
+        return [json.loads(ln) for ln in self.audit_file.read_text().splitlines() if ln.strip()]
+
     def status(self) -> dict:
-        return self.get("/api/status").json()
+        return self.admin().get("/api/status").json()
 
     def wait(self, pred, timeout_s: float = 20.0, what: str = "condition") -> dict:
         deadline = time.monotonic() + timeout_s
@@ -158,17 +319,32 @@ class ConsoleSystem:
             time.sleep(0.1)
         raise TimeoutError(f"{what} not reached in {timeout_s} s; last status {last}")
 
-    def armed_and_tracking(self, timeout_s: float = 20.0) -> dict:
-        """Reset and arm until the controller tracks (a latched breach needs a reset first)."""
+    def armed_and_tracking(self, timeout_s: float = 20.0, client: Client | None = None) -> dict:
+        """Reset and arm until the controller tracks (a latched breach needs a reset first), as
+        ``client`` (default: the helper's admin, taking the lease, by force when held)."""
+        c = client or self.admin()
+        self.ensure_lease(c)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             st = self.status()
             if st["controller_state"] == "armed" and not st["breach"]:
                 return st
-            self.post("/api/ops", {"op": "reset", "by": "test"})
-            self.post("/api/ops", {"op": "arm", "by": "test"})
+            self.ensure_lease(c)
+            c.command("POST", "/api/ops", {"op": "reset", "by": "test"})
+            c.command("POST", "/api/ops", {"op": "arm", "by": "test"})
             time.sleep(0.5)
         raise TimeoutError(f"controller not armed: {self.status()}")
+
+
+    def ensure_lease(self, c: Client) -> None:
+        """``c`` holds the pilot lease and keeps it by heartbeats (an admin forces it when
+        another holds it)."""
+        r = c.command("POST", "/api/lease/request")
+        if r.status_code == 202 and c.role == "admin":
+            r = c.command("POST", "/api/lease/force")
+        if r.status_code != 200:
+            raise RuntimeError(f"{c.user}: no lease: {r.status_code} {r.text}")
+        c.keep_lease()
 
 
 def _readline(p: subprocess.Popen, timeout_s: float) -> str:

@@ -36,9 +36,9 @@ def system(tmp_path_factory):
         assert not [p for p in pids if pid_alive(p)], "a process survived the system"
 
 
-async def _frames(url: str, seconds: float, name: str = "") -> list[dict]:
+async def _frames(url: str, seconds: float, name: str = "", headers: dict | None = None) -> list[dict]:
     out = []
-    async with websockets.connect(url + f"?name={name}", max_size=None) as ws:
+    async with websockets.connect(url + f"?name={name}", max_size=None, additional_headers=headers) as ws:
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             out.append(json.loads(await asyncio.wait_for(ws.recv(), 5.0)))
@@ -46,7 +46,8 @@ async def _frames(url: str, seconds: float, name: str = "") -> list[dict]:
 
 
 def frames(system, seconds: float) -> list[dict]:
-    return asyncio.run(_frames(system.url.replace("http", "ws") + "/ws/telemetry", seconds))
+    return asyncio.run(_frames(system.url.replace("http", "ws") + "/ws/telemetry", seconds,
+                               headers=system.admin().ws_headers()))
 
 
 def test_status_shows_every_link_the_controller_and_its_loop_rate(system):
@@ -60,7 +61,7 @@ def test_status_shows_every_link_the_controller_and_its_loop_rate(system):
 
 
 def test_the_api_is_documented_in_openapi(system):
-    spec = system.get("/api/openapi.json").json()
+    spec = system.admin().get("/api/openapi.json").json()
     for path in ("/api/status", "/api/params", "/api/reference", "/api/reference/preview", "/api/ops",
                  "/api/recordings", "/api/recordings/{name}", "/api/description", "/api/events"):
         assert path in spec["paths"], path
@@ -69,36 +70,39 @@ def test_the_api_is_documented_in_openapi(system):
 
 
 def test_a_refused_parameter_gives_the_controllers_reasons_and_changes_nothing(system):
-    before = system.get("/api/params").json()
+    c = system.admin()
+    before = c.get("/api/params").json()
     assert before["accepted"] and before["meta"]["performance.position.rho_inf"]["unit"] == "m"
     system.armed_and_tracking()
-    r = system.post("/api/params", {"changes": {"performance.position.M_upper": 1e-6,
-                                                "performance.position.M_lower": 1e-6,
-                                                "performance.position.rho_inf": 1e-7}, "by": "test"})
+    r = c.command("POST", "/api/params", {"changes": {"performance.position.M_upper": 1e-6,
+                                                      "performance.position.M_lower": 1e-6,
+                                                      "performance.position.rho_inf": 1e-7}, "by": "test"})
     assert r.status_code == 422
     reasons = r.json()["detail"]["reasons"]
     assert any("envelope y" in x or "envelope z" in x for x in reasons), reasons
-    r = system.post("/api/params", {"changes": {"performance.force.rho_infinity": 0.5}, "by": "test"})
+    r = c.command("POST", "/api/params", {"changes": {"performance.force.rho_infinity": 0.5}, "by": "test"})
     assert r.status_code == 422 and "unknown parameter" in r.json()["detail"]["reasons"][0]
-    after = system.get("/api/params").json()
+    after = c.get("/api/params").json()
     assert after["params"] == before["params"]
     # an acceptable change is applied, and put back
-    r = system.post("/api/params", {"changes": {"controller.velocity_filter_hz": 150.0}, "by": "test"})
+    r = c.command("POST", "/api/params", {"changes": {"controller.velocity_filter_hz": 150.0}, "by": "test"})
     assert r.status_code == 200 and r.json()["params"]["controller.velocity_filter_hz"] == 150.0
-    r = system.post("/api/params", {"changes": {"controller.velocity_filter_hz":
-                                                before["params"]["controller.velocity_filter_hz"]}, "by": "test"})
+    r = c.command("POST", "/api/params", {"changes": {"controller.velocity_filter_hz":
+                                                      before["params"]["controller.velocity_filter_hz"]}})
     assert r.status_code == 200
-    evs = system.get("/api/events").json()
+    evs = c.get("/api/events").json()
     assert any(e["kind"] == "operator" and "params set" in e["text"] for e in evs)
 
 
 def test_a_bad_reference_is_refused_naming_the_field(system):
-    r = system.post("/api/reference", {"path": {"type": "waypoints", "points_m": [[0.0, 0.0]]}})
+    c = system.admin()
+    system.ensure_lease(c)
+    r = c.command("POST", "/api/reference", {"path": {"type": "waypoints", "points_m": [[0.0, 0.0]]}})
     assert r.status_code == 422 and "points_m" in r.json()["detail"]["reasons"][0]
-    r = system.post("/api/reference", {"path": {"type": "spiral"}})
+    r = c.command("POST", "/api/reference", {"path": {"type": "spiral"}})
     assert r.status_code == 422
-    r = system.post("/api/reference/preview", {"path": {"type": "line", "start_m": [0, 0], "end_m": [2.0, 0],
-                                                        "period_s": 10}})
+    r = c.command("POST", "/api/reference/preview", {"path": {"type": "line", "start_m": [0, 0],
+                                                              "end_m": [2.0, 0], "period_s": 10}})
     assert r.status_code == 200 and not r.json()["feasible"]
     assert any("leaves the panel" in x for x in r.json()["reasons"])
 
@@ -121,10 +125,11 @@ def test_a_new_trajectory_moves_the_target_then_the_tool(system):
     start = [round(float(tool[1]), 4), round(float(tool[2]), 4)]
     goal = [start[0] + 0.03, start[1]]
     body = {"path": {"type": "waypoints", "points_m": [start, goal], "speed_mps": 0.03}, "by": "test"}
-    pre = system.post("/api/reference/preview", body).json()
+    c = system.admin()
+    pre = c.command("POST", "/api/reference/preview", body).json()
     assert pre["feasible"], pre["reasons"]
     assert pre["points_m"][0] == pytest.approx(start) and pre["points_m"][-1] == pytest.approx(goal)
-    r = system.post("/api/reference", body)
+    r = c.command("POST", "/api/reference", body)
     assert r.status_code == 200, r.text
     assert r.json()["accepted"] is True, r.json()
     got = frames(system, 3.0)
@@ -140,8 +145,11 @@ def test_telemetry_reaches_every_client_at_30_hz_even_with_a_stalled_one(system)
     stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     stalled.connect(("127.0.0.1", system.http_port))
     key = base64.b64encode(os.urandom(16)).decode()
-    stalled.sendall((f"GET /ws/telemetry?name=stalled HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
-                     f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    h = system.admin().ws_headers()
+    stalled.sendall((f"GET /ws/telemetry?name=stalled HTTP/1.1\r\nHost: 127.0.0.1:{system.http_port}\r\n"
+                     f"Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                     f"Sec-WebSocket-Version: 13\r\nOrigin: {h['Origin']}\r\nCookie: {h['Cookie']}\r\n\r\n"
+                     ).encode())
     try:
         def stalled_info():
             mine = [c for c in system.status()["clients"] if c["name"] == "stalled"]
@@ -158,7 +166,8 @@ def test_telemetry_reaches_every_client_at_30_hz_even_with_a_stalled_one(system)
         url = system.url.replace("http", "ws") + "/ws/telemetry"
 
         async def two():
-            return await asyncio.gather(_frames(url, 3.0, "a"), _frames(url, 3.0, "b"))
+            h = system.admin().ws_headers()
+            return await asyncio.gather(_frames(url, 3.0, "a", h), _frames(url, 3.0, "b", h))
 
         for got in asyncio.run(two()):  # meanwhile every other client gets the full rate
             assert len(got) / 3.0 >= 30.0
@@ -177,7 +186,8 @@ def test_estop_latches_and_stops_the_thrusters(system):
     st = system.status()
     if st["controller_state"] not in ("armed", "breach-safe"):
         system.armed_and_tracking()
-    r = system.post("/api/ops", {"op": "estop", "by": "test"}).json()
+    c = system.admin()
+    r = c.command("POST", "/api/ops", {"op": "estop", "by": "test"}).json()
     assert r["accepted"] is True and "e-stop latched" in r["text"]
     st = system.wait(lambda s: s["controller_state"] == "estop", 5.0)
     assert not st["armed"] and any(a["kind"] == "estop" for a in st["alarms"])
@@ -185,43 +195,46 @@ def test_estop_latches_and_stops_the_thrusters(system):
     last = frames(system, 0.5)[-1]
     assert max(abs(u) for u in last["u"]) < 0.5  # thrusters spun down
     assert all(not any(s["tau"]) for s in last["samples"])
-    r = system.post("/api/ops", {"op": "arm", "by": "test"}).json()
+    system.ensure_lease(c)
+    r = c.command("POST", "/api/ops", {"op": "arm", "by": "test"}).json()
     assert r["accepted"] is False and "reset" in r["text"]  # latched until reset
     assert system.status()["controller_state"] == "estop"
-    r = system.post("/api/ops", {"op": "reset", "by": "test"}).json()
+    r = c.command("POST", "/api/ops", {"op": "reset", "by": "test"}).json()
     assert r["accepted"] is True
     system.wait(lambda s: s["controller_state"] == "disarmed", 5.0)
 
 
 def test_the_web_client_and_its_vendored_library_are_served(system):
-    page = system.get("/").text
+    page = system.get("/").text  # the page and its scripts are public (the login page is one)
     assert "uvms console" in page and "vendor/uPlot.iife.min.js" in page and "console.js" in page
     for path in ("/console.js", "/console.css", "/vendor/uPlot.iife.min.js", "/vendor/uPlot.min.css"):
         r = system.get(path)
         assert r.status_code == 200 and len(r.content) > 500, path
-    ref = system.get("/api/reference").json()
+    ref = system.admin().get("/api/reference").json()
     assert ref["reference"]["path"]["type"] in ("sine", "line", "waypoints") and len(ref["points_m"]) == 240
 
 
 def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
     import viser
 
-    page = system.get("/viser/")
+    c = system.admin()
+    page = c.get("/viser/")
     assert page.status_code == 200 and "<html" in page.text.lower() and len(page.content) > 100_000
-    assert system.get("/viser", follow_redirects=True).status_code == 200  # redirected to /viser/
+    assert c.get("/viser", follow_redirects=True).status_code == 200  # redirected to /viser/
     proto = f"viser-v{viser.__version__}"
 
     async def talk():
         url = system.url.replace("http", "ws") + "/viser"
-        async with websockets.connect(url, subprotocols=[proto], max_size=None) as ws:
+        async with websockets.connect(url, subprotocols=[proto], max_size=None,
+                                      additional_headers=c.ws_headers()) as ws:
             assert ws.subprotocol == proto
             got = [await asyncio.wait_for(ws.recv(), 10.0) for _ in range(3)]
         return got
 
     got = asyncio.run(talk())
     assert all(isinstance(m, bytes) and m for m in got)  # viser's binary scene messages
-    assert system.post("/api/camera?preset=tool", {}).status_code == 200
-    assert system.post("/api/camera?preset=selfie", {}).status_code == 422
+    assert c.command("POST", "/api/camera?preset=tool", {}).status_code == 200
+    assert c.command("POST", "/api/camera?preset=selfie", {}).status_code == 422
 
 
 def test_the_live_run_is_recorded_with_the_offline_blueprint_and_the_operator_commands(system):
@@ -232,37 +245,44 @@ def test_the_live_run_is_recorded_with_the_offline_blueprint_and_the_operator_co
     from uvms.record import build_blueprint
     from uvms.report import RunDims
 
-    listing = system.get("/api/recordings").json()
+    c = system.admin()
+    listing = c.get("/api/recordings").json()
     assert any("rerun" in x for x in listing["open_with"])
     live = [r for r in listing["recordings"] if r["active"]]
     assert len(live) == 1 and live[0]["size_bytes"] > 10_000 and live[0]["duration_s"] > 1.0
     system.stop_process("plant")
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline:
-        rec = system.get("/api/recordings").json()["recordings"][0]
+        rec = c.get("/api/recordings").json()["recordings"][0]
         if not rec["active"]:
             break
         time.sleep(0.3)
     assert not rec["active"] and rec["samples"] > 100
-    body = system.get(rec["url"]).content
+    body = c.get(rec["url"]).content
     path = system.workdir / "downloaded.rrd"
     path.write_bytes(body)
     assert len(body) == rec["size_bytes"]
     reader = rr.chunk.RrdReader(path)
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
-    entities, texts = set(), []
-    for c in reader.stream():
-        entities.add(c.entity_path)
-        if c.entity_path == "/events":
-            texts += [x[0] for x in c.to_record_batch().column("TextLog:text").to_pylist()]
+    entities, texts, audit = set(), [], []
+    for ch in reader.stream():
+        entities.add(ch.entity_path)
+        if ch.entity_path == "/events":
+            texts += [x[0] for x in ch.to_record_batch().column("TextLog:text").to_pylist()]
+        if ch.entity_path == "/audit":
+            audit += [x[0] for x in ch.to_record_batch().column("TextLog:text").to_pylist()]
     expected = {"/force/f_N", "/force/f_d_N", "/force/envelope_lo", "/force/envelope_hi", "/force/f_min",
                 "/force/f_max", "/errors/y/e", "/errors/o3/hi", "/velocity/8/e", "/effort/tau_8",
                 "/thrusters/u_4", "/world/vehicle", "/world/arm", "/world/tool", "/world/tool_desired",
-                "/world/contact_force", "/world/panel", "/world/desired_path", "/events"}
+                "/world/contact_force", "/world/panel", "/world/desired_path", "/events", "/audit"}
     assert not expected - entities, sorted(expected - entities)
-    assert any("[operator] test: op estop" in t for t in texts), texts[:20]
-    assert any("[operator] test: params set" in t for t in texts)
-    assert any("[audit] controller: estop by test: accepted" in t for t in texts)
+    # the operator's name is the session's (a body's "by" is ignored)
+    assert any("[operator] admin: op estop" in t for t in texts), texts[:20]
+    assert any("[operator] admin: params set" in t for t in texts)
+    assert any("[audit] controller: estop by admin" in t and ": accepted" in t for t in texts)
+    # the audit log is mirrored into the recording: the e-stop and the refused arm while latched
+    assert any(t.startswith("[accepted] admin (admin, 127.0.0.1): op estop") for t in audit), audit[:20]
+    assert any(t.startswith("[refused] admin (admin, 127.0.0.1): op arm") and "reset" in t for t in audit)
 
     def views(p):
         r = rr.chunk.RrdReader(p)

@@ -1,0 +1,352 @@
+"""Who may do what on the console: the security layer's decisions, without the web framework.
+
+:class:`Security` joins the users file (``auth.UserStore``), the sessions, the login throttle,
+the command guard (``hygiene``), the pilot lease (``lease``) and the audit log (``audit``). The
+web application (``server.app``) asks it about every request: ``gate_http`` / ``gate_ws`` before
+a route runs (a session, the Origin, the CSRF token, a changed one-time password, no viewer
+commands), ``command`` inside each command's route (role, sequence, time, rate, lease). A refusal
+is raised as :class:`Refused` (the app answers it as ``{"detail": {"code", "reasons"}}``) and
+audited. It holds one lock: the request threads, the event loop and the pilot thread share it.
+
+Rules (docs/security.md): every ``/api/*`` but login and session, ``/ws/*`` and ``/viser*`` need
+a session; every POST/DELETE but login needs the session's ``X-CSRF-Token`` and, when the browser
+sends one, the server's own ``Origin`` (a websocket must send it); viewers command nothing;
+operators need the lease for everything but e-stop, preview and camera; admins also manage users,
+read the audit log and force a takeover.
+"""
+
+from __future__ import annotations
+
+import hmac
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .audit import AuditLog
+from .auth import RANK, Session, SessionStore, UserError, UserStore, check_password
+from .hygiene import CommandGuard, LoginThrottle, Refusal
+from .lease import LeaseState, Outcome
+
+__all__ = ["Security", "Caller", "Refused", "COOKIE"]
+
+COOKIE = "uvms_session"
+_STATE_CHANGING = {"POST", "DELETE", "PUT", "PATCH"}
+_PUBLIC_API = {"/api/login", "/api/session"}
+_MUST_CHANGE_OK = {"/api/session", "/api/password", "/api/logout"}
+_VIEWER_MAY_POST = {"/api/login", "/api/logout", "/api/password"}
+
+
+class Refused(Exception):
+    """A request refused by the security layer (``refusal``: status, code, reason)."""
+
+    def __init__(self, refusal: Refusal):
+        super().__init__(refusal.reason)
+        self.refusal = refusal
+
+
+@dataclass
+class Caller:
+    """Who is asking: their session and user (None when anonymous), address and client id."""
+
+    session: Session | None
+    user: dict | None
+    ip: str
+    client: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.user["name"] if self.user else ""
+
+    @property
+    def role(self) -> str:
+        return self.user["role"] if self.user else ""
+
+
+def _refuse(status: int, code: str, reason: str, retry_after_s: float | None = None) -> Refused:
+    return Refused(Refusal(status, code, reason, retry_after_s))
+
+
+class Security:
+    def __init__(self, users: UserStore, audit: AuditLog, *, lease_s: float = 3.0, request_s: float = 15.0,
+                 secure_cookies: bool = False, allowed_origins: tuple[str, ...] = (),
+                 sim_time: Callable[[], float] = lambda: 0.0,
+                 disarm: Callable[[str, str, bool], dict] | None = None,
+                 armed: Callable[[], bool] = lambda: False,
+                 clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time):
+        self.users = users
+        self.audit = audit
+        self.secure_cookies = secure_cookies
+        self.allowed_origins = {o.rstrip("/").lower() for o in allowed_origins}
+        self.sessions = SessionStore()
+        self.throttle = LoginThrottle()
+        self.guard = CommandGuard()
+        self.lease = LeaseState(lease_s, request_s)
+        self.sim_time = sim_time
+        # disarm(by, lease, wait) -> the op's answer: the robot made safe when a pilot goes
+        self._disarm = disarm or (lambda by, lease, wait: {"accepted": None, "text": "no bus"})
+        self._armed = armed
+        self.clock, self.wall = clock, wall
+        self.lock = threading.RLock()
+
+    # -- who is asking ---------------------------------------------------------------------------
+
+    def caller(self, sid: str | None, ip: str, client: str = "") -> Caller:
+        """The caller of a request carrying cookie ``sid``: a live session of an existing user."""
+        s = self.sessions.get(sid, self.clock())
+        u = self.users.get(s.user) if s is not None else None
+        if s is not None and u is None:  # the user was removed meanwhile
+            self.sessions.drop(s.id)
+            s = None
+        return Caller(s, u, ip, client)
+
+    def own_origin_ok(self, origin: str, scheme: str, host: str) -> bool:
+        """``origin`` is the server's own (``scheme://host[:port]`` of the Host header) or allowed."""
+        o = origin.rstrip("/").lower()
+        web = "https" if scheme in ("https", "wss") else "http"
+        return o == f"{web}://{host.lower()}" or o in self.allowed_origins
+
+    # -- the gates (before any route) ------------------------------------------------------------
+
+    def gate_http(self, method: str, path: str, c: Caller, headers: dict[str, str], scheme: str, host: str) -> None:
+        """Raise Refused unless this HTTP request may reach its route (module docstring)."""
+        if not (path.startswith("/api/") or path == "/api" or path == "/viser" or path.startswith("/viser/")):
+            return  # the page, its scripts and styles are public
+        changing = method.upper() in _STATE_CHANGING
+        origin = headers.get("origin")
+        if changing and origin is not None and not self.own_origin_ok(origin, scheme, host):
+            raise self._audited(c, f"{method} {path}", _refuse(403, "origin", f"Origin {origin!r} is not this "
+                                                                              "server's own"), changing)
+        if path in _PUBLIC_API:
+            return
+        if c.session is None:
+            raise self._audited(c, f"{method} {path}", _refuse(401, "login", "log in first (no valid session)"),
+                                changing)
+        if changing and not hmac.compare_digest(headers.get("x-csrf-token", ""), c.session.csrf):
+            raise self._audited(c, f"{method} {path}", _refuse(403, "csrf", "X-CSRF-Token: missing or not this "
+                                                                            "session's"), True)
+        if c.user["must_change"] and path not in _MUST_CHANGE_OK:
+            raise _refuse(403, "must-change-password", "choose a new password first (POST /api/password)")
+        if changing and c.role == "viewer" and path not in _VIEWER_MAY_POST:
+            raise self._audited(c, f"{method} {path}", _refuse(403, "role", "viewers command nothing"), True)
+
+    def gate_ws(self, path: str, c: Caller, headers: dict[str, str], scheme: str, host: str) -> None:
+        """Raise Refused unless this websocket may be accepted (a session and the own Origin)."""
+        origin = headers.get("origin")
+        if origin is None or not self.own_origin_ok(origin, scheme, host):
+            raise self._audited(c, f"websocket {path}", _refuse(403, "origin", f"Origin {origin!r} is not this "
+                                                                               "server's own"), True)
+        if c.session is None:
+            raise self._audited(c, f"websocket {path}", _refuse(401, "login", "log in first (no valid session)"),
+                                True)
+        if c.user["must_change"]:
+            raise _refuse(403, "must-change-password", "choose a new password first (POST /api/password)")
+
+    # -- commands (inside their routes) -------------------------------------------------------
+
+    def command(self, c: Caller, headers: dict[str, str], what: str, *, role: str = "operator",
+                lease: bool = True, rate: bool = True) -> str:
+        """Check one command: role, hygiene headers, lease. Returns the caller's lease id when
+        they hold the lease ("" otherwise); raises Refused (audited)."""
+        if c.session is None:  # the gate saw to it; a route called outside it must not pass
+            raise self._audited(c, what, _refuse(401, "login", "log in first (no valid session)"), True)
+        if RANK.get(c.role, -1) < RANK[role]:
+            raise self._audited(c, what, _refuse(403, "role", f"{what}: needs role {role} (you are {c.role})"), True)
+        with self.lock:
+            r = self.guard.check(c.session.id, headers.get("x-client-id"), headers.get("x-seq"),
+                                 headers.get("x-sent-ms"), self.clock(), self.wall() * 1e3, rate_limited=rate)
+            if r is not None:
+                raise self._audited(c, what, Refused(r), True)
+            now = self.clock()
+            holds = self.lease.holds(c.session.id, c.client, now)
+            if lease and not holds:
+                h = self.lease.holder
+                why = (f"{what}: {h.user} holds the pilot lease" if h is not None and
+                       (h.session != c.session.id or h.client != c.client) else
+                       f"{what}: request the pilot lease first")
+                raise self._audited(c, what, _refuse(403, "lease", why), True)
+            return self.lease.holder.lease if holds else ""
+
+    # -- audit ---------------------------------------------------------------------------------
+
+    def record(self, c: Caller, what: str, outcome: str, why: str = "", before: Any = None,
+               after: Any = None) -> dict:
+        return self.audit.record(who=c.name, role=c.role, client=c.client, ip=c.ip, what=what, before=before,
+                                 after=after, outcome=outcome, why=why, t_s=self.sim_time())
+
+    def _audited(self, c: Caller, what: str, e: Refused, audit: bool = True) -> Refused:
+        if audit:
+            self.record(c, what, "refused", f"{e.refusal.code}: {e.refusal.reason}")
+        return e
+
+    # -- login, logout, password -----------------------------------------------------------------
+
+    def session_body(self, c: Caller) -> dict:
+        body = {"user": c.name, "role": c.role, "csrf": c.session.csrf,
+                "must_change_password": bool(c.user["must_change"]), "server_ms": int(self.wall() * 1e3)}
+        if c.client:
+            with self.lock:
+                body["holder"] = self.lease.holds(c.session.id, c.client, self.clock())
+        return body
+
+    def login(self, name: str, password: str, ip: str, client: str = "") -> tuple[Session, dict]:
+        """A new session, or Refused (401 login, 429 throttled); audited either way."""
+        keys = [f"name:{name}", f"ip:{ip}"]
+        with self.lock:
+            left = self.throttle.locked(keys, self.clock())
+        if left > 0:
+            e = _refuse(429, "throttled", f"too many failed logins: try again in {left:.0f} s", left)
+            self.audit.record(who=name[:64], ip=ip, client=client, what="login", outcome="refused",
+                              why=f"throttled: locked for {left:.1f} s more", t_s=self.sim_time())
+            raise e
+        u = self.users.verify(name, password)
+        if u is None:
+            with self.lock:
+                lock = self.throttle.failure(keys, self.clock())
+            self.audit.record(who=name[:64], ip=ip, client=client, what="login", outcome="refused",
+                              why="wrong user name or password" + (f"; locked for {lock:g} s" if lock else ""),
+                              t_s=self.sim_time())
+            raise _refuse(401, "login", "wrong user name or password")
+        with self.lock:
+            self.throttle.success(keys)
+        s = self.sessions.create(u["name"], self.clock())
+        c = Caller(s, u, ip, client)
+        self.record(c, "login", "accepted", "one-time password: must change it" if u["must_change"] else "")
+        return s, self.session_body(c)
+
+    def logout(self, c: Caller) -> None:
+        self._end_sessions(c, [c.session], "logout")
+        self.record(c, "logout", "accepted")
+
+    def change_password(self, c: Caller, old: str, new: str) -> dict:
+        what = "password change"
+        with self.lock:
+            left = self.throttle.locked([f"name:{c.name}"], self.clock())
+        if left > 0:
+            raise self._audited(c, what, _refuse(429, "throttled", f"too many failed attempts: try again in "
+                                                                   f"{left:.0f} s", left))
+        if self.users.verify(c.name, old) is None:
+            with self.lock:
+                self.throttle.failure([f"name:{c.name}", f"ip:{c.ip}"], self.clock())
+            raise self._audited(c, what, _refuse(403, "login", "old: not your current password"))
+        if new == old:
+            raise self._audited(c, what, Refused(Refusal(422, "password", "new: must differ from the old one")))
+        try:
+            check_password(new)
+            self.users.set_password(c.name, new, must_change=False)
+        except UserError as e:
+            raise self._audited(c, what, Refused(Refusal(422, "password", f"new {e}"))) from None
+        self.record(c, what, "accepted")
+        c.user = self.users.get(c.name)
+        return self.session_body(c)
+
+    # -- the lease -------------------------------------------------------------------------------
+
+    def lease_view(self) -> dict:
+        with self.lock:
+            return self.lease.view(self.clock())
+
+    def _lease_audit(self, c: Caller | None, what: str, o: Outcome) -> None:
+        h = lambda x: None if x is None else {"user": x.user, "client": x.client, "lease": x.lease}  # noqa: E731
+        who = c or Caller(None, None, "")
+        self.audit.record(who=who.name or "server", role=who.role, client=who.client, ip=who.ip, what=what,
+                          before=h(o.before), after=h(o.after), outcome="refused" if o.kind == "denied" else "accepted",
+                          why=o.text, t_s=self.sim_time())
+
+    def lease_request(self, c: Caller) -> tuple[int, dict]:
+        with self.lock:
+            o = self.lease.ask(c.name, c.role, c.session.id, c.client, self.clock(), self.wall())
+            view = self.lease.view(self.clock())
+        self._lease_audit(c, "lease request" if o.kind == "pending" else "lease grant", o)
+        if o.kind == "granted":
+            return 200, {"granted": True, "pilot": view["pilot"]}
+        return 202, {"granted": False, "pending": True, "text": o.text}
+
+    def lease_answer(self, c: Caller, accept: bool) -> dict:
+        with self.lock:
+            o = self.lease.answer(c.session.id, c.client, accept, self.clock(), self.wall())
+            view = self.lease.view(self.clock())
+        self._lease_audit(c, "lease answer " + ("accept" if accept else "refuse"), o)
+        if o.kind == "denied":
+            raise _refuse(403, "lease", o.text)
+        return {"accepted": o.kind == "accepted", "text": o.text, **view}
+
+    def lease_force(self, c: Caller) -> dict:
+        with self.lock:
+            o = self.lease.force(c.name, c.role, c.session.id, c.client, self.clock(), self.wall())
+            view = self.lease.view(self.clock())
+        self._lease_audit(c, "lease force", o)
+        return {"granted": True, "text": o.text, **view}
+
+    def lease_release(self, c: Caller) -> dict:
+        with self.lock:
+            holds = self.lease.holds(c.session.id, c.client, self.clock())
+            lease_id = self.lease.holder.lease if holds else ""
+        disarmed = None
+        if holds and self._armed():  # never leave an armed robot without a pilot
+            disarmed = self._disarm(c.name, lease_id, True)
+        with self.lock:
+            o = self.lease.release(c.session.id, c.client, self.clock())
+        self._lease_audit(c, "lease release", o)
+        if o.kind == "denied":
+            raise _refuse(403, "lease", o.text)
+        return {"released": True, "text": o.text, "disarmed": disarmed}
+
+    def heartbeat(self, c: Caller, client: str | None = None) -> bool:
+        """Renew the lease of ``client`` (default the caller's) of this session; True if held."""
+        if c.session is None:
+            return False
+        with self.lock:
+            return self.lease.heartbeat(c.session.id, client or c.client, self.clock()).kind == "renewed"
+
+    def tick(self) -> tuple[str, str, float]:
+        """Expire silent leases (and make the robot safe), lapse requests; the pilot stream's
+        (holder, lease, ttl_s). Called at 5 Hz by the bus edge's pilot thread."""
+        with self.lock:
+            now = self.clock()
+            outs = self.lease.tick(now)
+            h = self.lease.holder
+            pilot = (h.user, h.lease, self.lease.expires_in(now)) if h is not None else ("", "", 0.0)
+        for o in outs:
+            if o.kind == "expired":
+                by = f"server: lease of {o.before.user} expired"
+                ans = self._disarm(by, o.before.lease, False)
+                self._lease_audit(None, "lease expiry", o)
+                self.audit.record(who="server", what="op disarm", outcome="accepted", why=f"{by}: {ans['text']}",
+                                  before={"lease": o.before.lease}, t_s=self.sim_time())
+            else:
+                self._lease_audit(None, "lease request lapse", o)
+        return pilot
+
+    # -- users (admin) ---------------------------------------------------------------------------
+
+    def _end_sessions(self, c: Caller | None, sessions: list[Session], why: str) -> None:
+        """End sessions; a lease one of them held is released (disarming an armed robot first)."""
+        for s in sessions:
+            if s is None:
+                continue
+            self.sessions.drop(s.id)
+            with self.lock:
+                self.guard.forget_session(s.id)
+                h = self.lease.holder
+                holds = h is not None and h.session == s.id
+            if holds:
+                if self._armed():
+                    self._disarm(f"server: {h.user} {why}", h.lease, True)
+                with self.lock:
+                    outs = self.lease.drop_session(s.id, self.clock())
+                for o in outs:
+                    self._lease_audit(c, f"lease release ({why})", o)
+
+    def user_admin(self, c: Caller, what: str, fn: Callable[[], Any], *, end_sessions_of: str | None = None,
+                   before: Any = None, after: Any = None) -> Any:
+        """Run a user-administration change, audited; a UserError is a 422 naming the field."""
+        try:
+            out = fn()
+        except UserError as e:
+            self.record(c, what, "refused", str(e), before=before)
+            raise Refused(Refusal(422, "user", str(e))) from None
+        if end_sessions_of is not None:
+            self._end_sessions(c, self.sessions.drop_user(end_sessions_of), what)
+        self.record(c, what, "accepted", before=before, after=after)
+        return out
