@@ -1,0 +1,200 @@
+"""The security layer's pure policies with explicit times: the pilot lease state machine, the
+token bucket, the sequence/time window of commands, the login throttle, sessions."""
+
+from __future__ import annotations
+
+import pytest
+
+from uvms.server.auth import SessionStore
+from uvms.server.hygiene import CommandGuard, LoginThrottle, TokenBucket
+from uvms.server.lease import LeaseState
+
+# -- the pilot lease ---------------------------------------------------------------------------
+
+
+def lease(**kw) -> LeaseState:
+    return LeaseState(lease_s=kw.get("lease_s", 3.0), request_s=kw.get("request_s", 15.0))
+
+
+def test_a_free_lease_is_granted_and_a_held_one_asks_the_holder():
+    s = lease()
+    o = s.ask("alice", "operator", "sa", "ca", now=0.0, wall=100.0)
+    assert o.kind == "granted" and s.holds("sa", "ca", 0.0) and not s.holds("sa", "other-tab", 0.0)
+    first = s.holder.lease
+    assert s.ask("alice", "operator", "sa", "ca", now=1.0, wall=101.0).kind == "granted"  # already hers
+    assert s.holder.lease == first
+    o = s.ask("bob", "operator", "sb", "cb", now=1.5, wall=101.5)
+    assert o.kind == "pending" and o.text == "asked alice" and s.holder.user == "alice"
+    v = s.view(now=2.0)
+    assert v["pilot"]["user"] == "alice" and v["pilot"]["expires_in_s"] == pytest.approx(2.0)
+    assert v["request"]["user"] == "bob" and v["request"]["expires_in_s"] == pytest.approx(14.5)
+
+
+def test_the_holder_accepts_and_the_lease_moves_with_a_new_id():
+    s = lease()
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    first = s.holder.lease
+    s.ask("bob", "operator", "sb", "cb", 1.0, 1.0)
+    assert s.answer("sb", "cb", True, 1.1, 1.1).kind == "denied"  # only the holder answers
+    o = s.answer("sa", "ca", True, 1.2, 1.2)
+    assert o.kind == "accepted" and o.before.user == "alice" and o.after.user == "bob"
+    assert s.holds("sb", "cb", 1.2) and s.holder.lease != first and s.request is None
+
+
+def test_the_holder_refuses_and_keeps_the_lease():
+    s = lease()
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    s.ask("bob", "operator", "sb", "cb", 1.0, 1.0)
+    o = s.answer("sa", "ca", False, 1.5, 1.5)
+    assert o.kind == "refused" and s.holds("sa", "ca", 1.5) and s.request is None
+    assert s.answer("sa", "ca", True, 1.6, 1.6).kind == "denied"  # nothing pending any more
+
+
+def test_an_unanswered_request_lapses():
+    s = lease(lease_s=100.0, request_s=15.0)
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    s.ask("bob", "operator", "sb", "cb", 1.0, 1.0)
+    assert s.tick(15.9) == [] and s.request is not None
+    outs = s.tick(16.1)
+    assert [o.kind for o in outs] == ["lapsed"] and s.request is None and s.holder.user == "alice"
+
+
+def test_an_admin_forces_a_takeover():
+    s = lease()
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    o = s.force("root", "admin", "sr", "cr", 0.5, 0.5)
+    assert o.kind == "forced" and o.before.user == "alice" and s.holds("sr", "cr", 0.5)
+    assert not s.holds("sa", "ca", 0.5)
+
+
+def test_heartbeats_renew_and_silence_expires():
+    s = lease(lease_s=3.0)
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    assert s.heartbeat("sa", "ca", 2.9).kind == "renewed"
+    assert s.heartbeat("sb", "ca", 2.9).kind == "denied"  # another session cannot keep it alive
+    assert s.tick(5.8) == []
+    outs = s.tick(5.95)
+    assert [o.kind for o in outs] == ["expired"] and outs[0].before.user == "alice"
+    assert s.holder is None and s.view(6.0)["pilot"] is None
+    assert s.heartbeat("sa", "ca", 6.0).kind == "denied"  # no silent resurrection
+
+
+def test_release_only_by_the_holder_and_logout_drops_the_lease():
+    s = lease()
+    s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
+    assert s.release("sb", "cb", 0.1).kind == "denied"
+    assert s.release("sa", "ca", 0.2).kind == "released" and s.holder is None
+    s.ask("alice", "operator", "sa", "ca", 1.0, 1.0)
+    assert [o.kind for o in s.drop_session("sa", 1.1)] == ["released"] and s.holder is None
+
+
+# -- the token bucket --------------------------------------------------------------------------
+
+
+def test_token_bucket_bursts_then_sustains_its_rate():
+    b = TokenBucket(rate=20.0, burst=40.0, now=0.0)
+    assert all(b.take(0.0) for _ in range(40))
+    assert not b.take(0.0)
+    assert b.retry_after(0.0) == pytest.approx(0.05)
+    assert b.take(0.05) and not b.take(0.05)
+    assert sum(b.take(0.05 + k * 0.01) for k in range(1, 101)) == 20  # 1 s asked at 100/s: 20 pass
+    assert sum(b.take(100.0) for _ in range(100)) == 40  # refilled, never above the burst
+
+
+# -- commands: headers, time window, replay, rate ----------------------------------------------
+
+
+def test_a_command_needs_its_headers_naming_the_missing_one():
+    g = CommandGuard()
+    r = g.check("s", "c", None, "0", now_s=0.0, now_ms=0.0)
+    assert r.status == 409 and r.reason.startswith("X-Seq: header missing")
+    assert g.check("s", None, "1", "0", 0.0, 0.0).reason.startswith("X-Client-Id")
+    assert g.check("s", "c", "1", None, 0.0, 0.0).reason.startswith("X-Sent-Ms")
+    assert "an integer" in g.check("s", "c", "one", "0", 0.0, 0.0).reason
+
+
+def test_a_stale_or_future_command_is_refused():
+    g = CommandGuard(max_skew_ms=10_000)
+    now_ms = 1_000_000.0
+    assert g.check("s", "c", "1", str(now_ms - 9_999), 0.0, now_ms) is None
+    r = g.check("s", "c", "2", str(now_ms - 10_001), 0.0, now_ms)
+    assert r.status == 409 and r.code == "stale" and "-10.0 s" in r.reason
+    assert g.check("s", "c", "3", str(now_ms + 10_001), 0.0, now_ms).code == "stale"
+    assert g.check("s", "c", "4", "nan", 0.0, now_ms).code == "stale"
+
+
+def test_a_replayed_sequence_number_is_refused_per_session_and_client():
+    g = CommandGuard()
+    assert g.check("s", "c", "5", "0", 0.0, 0.0) is None
+    for n in ("5", "4"):
+        r = g.check("s", "c", n, "0", 0.0, 0.0)
+        assert r.status == 409 and r.code == "replay" and "last accepted" in r.reason
+    assert g.check("s", "c", "6", "0", 0.0, 0.0) is None
+    assert g.check("s", "other-tab", "1", "0", 0.0, 0.0) is None  # each client id its own window
+    assert g.check("t", "c", "1", "0", 0.0, 0.0) is None  # and each session
+    g.forget_session("s")
+    assert g.check("s", "c", "1", "0", 0.0, 0.0) is None
+
+
+def test_the_rate_limit_is_per_session_and_an_exempt_command_passes():
+    g = CommandGuard(rate=20.0, burst=40.0)
+    for n in range(1, 41):
+        assert g.check("s", "c", str(n), "0", 0.0, 0.0) is None
+    r = g.check("s", "c", "41", "0", 0.0, 0.0)
+    assert r.status == 429 and r.code == "rate" and r.retry_after_s == pytest.approx(0.05)
+    assert g.check("s", "c", "42", "0", 0.0, 0.0, rate_limited=False) is None  # the e-stop
+    assert g.check("t", "c", "1", "0", 0.0, 0.0) is None  # another session is untouched
+    assert g.check("s", "c", "43", "0", 0.06, 0.0) is None  # a token came back
+
+
+# -- the login throttle ------------------------------------------------------------------------
+
+
+def test_five_failures_lock_and_the_lockout_doubles_up_to_five_minutes():
+    t = LoginThrottle(max_failures=5, window_s=300.0, base_lock_s=2.0, max_lock_s=300.0)
+    keys = ["name:alice", "ip:10.0.0.1"]
+    for k in range(4):
+        assert t.failure(keys, float(k)) == 0.0
+    assert t.locked(keys, 3.5) == 0.0
+    assert t.failure(keys, 4.0) == 2.0
+    assert t.locked(keys, 5.0) == pytest.approx(1.0)  # a correct password now is refused too
+    assert t.locked(["ip:10.0.0.1"], 5.0) == pytest.approx(1.0)  # the address as well
+    assert t.locked(["name:bob"], 5.0) == 0.0
+    assert t.locked(keys, 6.01) == 0.0
+    assert t.failure(keys, 6.5) == 4.0
+    assert t.failure(keys, 11.0) == 8.0
+    now = 20.0
+    for _ in range(20):
+        lock = t.failure(keys, now)
+        now += 0.1
+    assert lock == 300.0
+
+
+def test_failures_older_than_the_window_are_forgotten_and_success_clears():
+    t = LoginThrottle(max_failures=5, window_s=300.0)
+    keys = ["name:alice"]
+    for k in range(4):
+        t.failure(keys, float(k))
+    assert t.failure(keys, 400.0) == 0.0  # the first four are out of the window
+    for k in range(3):
+        t.failure(keys, 401.0 + k)
+    t.success(keys)
+    assert t.failure(keys, 405.0) == 0.0
+
+
+# -- sessions ----------------------------------------------------------------------------------
+
+
+def test_sessions_end_when_idle_or_too_old_and_with_their_user():
+    s = SessionStore(idle_s=100.0, max_age_s=1000.0)
+    a = s.create("alice", now=0.0)
+    assert len(a.id) >= 40 and len(a.csrf) >= 40 and a.id != a.csrf
+    assert s.get(a.id, 99.0) is a and s.get(a.id, 198.0) is a  # used: the idle clock restarts
+    assert s.get(a.id, 299.0) is None
+    b = s.create("bob", now=0.0)
+    for t in range(90, 1000, 90):
+        assert s.get(b.id, float(t)) is b
+    assert s.get(b.id, 1001.0) is None  # too old, however busy
+    c = s.create("carol", 0.0)
+    assert [x.user for x in s.drop_user("carol")] == ["carol"] and s.get(c.id, 1.0) is None
+    assert s.get("forged", 1.0) is None and s.get(None, 1.0) is None
