@@ -7,8 +7,9 @@ admin may force a takeover; the holder may release. The holder renews it by hear
 not renewed for ``lease_s`` expires (the caller then makes the robot safe). Every grant gets a new
 lease id: the controller binds its armed state to the id's pilot stream.
 
-Every method takes ``now`` (a monotonic clock, s) and ``wall`` (the wall clock, s, only shown);
-the web layer (``server.app``) holds the lock, audits and publishes.
+Every method takes ``now`` (a monotonic clock, s) and ``wall`` (the wall clock, s, only shown).
+Only :meth:`tick` expires and lapses, and says so: the caller (``server.security``) ticks before
+every operation, so that no expiry goes unreported (each one disarms the robot and is audited).
 """
 
 from __future__ import annotations
@@ -100,7 +101,6 @@ class LeaseState:
 
     def ask(self, user: str, role: str, session: str, client: str, now: float, wall: float) -> Outcome:
         """Request the lease."""
-        self.tick(now)
         h = self.holder
         if h is None:
             return Outcome("granted", None, self._grant(user, role, session, client, now, wall), "lease granted")
@@ -112,7 +112,6 @@ class LeaseState:
 
     def answer(self, session: str, client: str | None, accept: bool, now: float, wall: float) -> Outcome:
         """The holder's answer to the pending request."""
-        self.tick(now)
         h, r = self.holder, self.request
         if h is None or h.session != session or h.client != client:
             return Outcome("denied", h, h, "only the pilot answers a takeover request")
@@ -126,13 +125,11 @@ class LeaseState:
 
     def force(self, user: str, role: str, session: str, client: str, now: float, wall: float) -> Outcome:
         """An admin's takeover, at once."""
-        self.tick(now)
         h = self.holder
         new = self._grant(user, role, session, client, now, wall)
         return Outcome("forced", h, new, f"{user} took the lease" + (f" from {h.user}" if h else ""))
 
     def release(self, session: str, client: str | None, now: float) -> Outcome:
-        self.tick(now)
         h = self.holder
         if h is None or h.session != session or h.client != client:
             return Outcome("denied", h, h, "only the pilot releases the lease")
@@ -141,10 +138,11 @@ class LeaseState:
         return Outcome("released", h, None, f"{h.user} released the lease")
 
     def heartbeat(self, session: str, client: str | None, now: float) -> Outcome:
-        self.tick(now)
         h = self.holder
         if h is None or h.session != session or h.client != client:
             return Outcome("denied", h, h, "this client does not hold the lease")
+        if now - h.renewed > self.lease_s:  # expired, not yet ticked: no resurrection
+            return Outcome("denied", h, h, "the lease expired")
         self.holder = replace(h, renewed=now)
         return Outcome("renewed", h, self.holder)
 

@@ -48,7 +48,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         return tel is not None and tel.controller_state in ("armed", "breach-safe")
 
     sec = Security(users, audit, lease_s=lease_s, secure_cookies=secure_cookies, allowed_origins=allowed_origins,
-                   sim_time=console.sim_time, armed=armed,
+                   sim_time=console.sim_time, armed=armed, on_lease_change=console.pilot_changed,
                    disarm=lambda by, lease, wait: console.send_op("disarm", by, wait_s=3.0 if wait else 0.0,
                                                                   lease=lease))
     audit.add_listener(console.notify_audit)

@@ -88,6 +88,8 @@ class ConsoleBus:
         self.paused = False
         self.last_command: dict | None = None  # who commanded last, and when (wall)
         self._pilot_stop = threading.Event()
+        self._pilot_lock = threading.RLock()  # the provider may announce a change itself
+        self._pilot_provider: Callable[[], tuple[str, str, float]] | None = None
         self._pilot_thread: threading.Thread | None = None
         self._rtf = 0.0
         self._rtf_mark: tuple[float, float] | None = None  # (wall, t_s)
@@ -116,18 +118,13 @@ class ConsoleBus:
     def run_pilot(self, provider: Callable[[], tuple[str, str, float]], hz: float = 5.0) -> None:
         """Publish ``Pilot(holder, lease, ttl_s) = provider()`` at ``hz`` from a thread (the
         provider also expires silent leases: it runs even when nothing else does)."""
+        self._pilot_provider = provider
 
         def loop() -> None:
             period = 1.0 / hz
             next_t = time.monotonic()
             while not self._pilot_stop.is_set():
-                try:
-                    holder, lease, ttl = provider()
-                    self.pub_pilot.put(Pilot(robot=self.robot, t_s=self.sim_time(),
-                                             seq=self.pub_pilot.next_seq(), holder=holder, lease=lease,
-                                             ttl_s=max(0.0, ttl)))
-                except Exception:  # the stream must go on (its silence disarms the robot)
-                    log.exception("pilot stream failed")
+                self._publish_pilot()
                 next_t += period
                 delay = next_t - time.monotonic()
                 if delay < -1.0:
@@ -136,6 +133,21 @@ class ConsoleBus:
 
         self._pilot_thread = threading.Thread(target=loop, name="console-pilot", daemon=True)
         self._pilot_thread.start()
+
+    def _publish_pilot(self) -> None:
+        try:
+            with self._pilot_lock:
+                holder, lease, ttl = self._pilot_provider()
+                self.pub_pilot.put(Pilot(robot=self.robot, t_s=self.sim_time(), seq=self.pub_pilot.next_seq(),
+                                         holder=holder, lease=lease, ttl_s=max(0.0, ttl)))
+        except Exception:  # the stream must go on (its silence disarms the robot)
+            log.exception("pilot stream failed")
+
+    def pilot_changed(self) -> None:
+        """Publish the pilot stream now, on the caller's thread (a grant or hand-over: the
+        controller must see the new holder before the pilot's first arm arrives)."""
+        if self._pilot_provider is not None:
+            self._publish_pilot()
 
     def notify_audit(self, entry: dict) -> None:
         """Hand an audit entry to the listeners (the recorder's ``audit`` text log)."""

@@ -73,6 +73,7 @@ class Security:
                  sim_time: Callable[[], float] = lambda: 0.0,
                  disarm: Callable[[str, str, bool], dict] | None = None,
                  armed: Callable[[], bool] = lambda: False,
+                 on_lease_change: Callable[[], None] = lambda: None,
                  clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time):
         self.users = users
         self.audit = audit
@@ -86,6 +87,7 @@ class Security:
         # disarm(by, lease, wait) -> the op's answer: the robot made safe when a pilot goes
         self._disarm = disarm or (lambda by, lease, wait: {"accepted": None, "text": "no bus"})
         self._armed = armed
+        self._changed = on_lease_change  # the pilot stream says the new holder at once
         self.clock, self.wall = clock, wall
         self.lock = threading.RLock()
 
@@ -247,6 +249,8 @@ class Security:
             return self.lease.view(self.clock())
 
     def _lease_audit(self, c: Caller | None, what: str, o: Outcome) -> None:
+        if o.kind in ("granted", "accepted", "forced", "released", "expired"):
+            self._changed()
         h = lambda x: None if x is None else {"user": x.user, "client": x.client, "lease": x.lease}  # noqa: E731
         who = c or Caller(None, None, "")
         self.audit.record(who=who.name or "server", role=who.role, client=who.client, ip=who.ip, what=what,
@@ -255,8 +259,10 @@ class Security:
 
     def lease_request(self, c: Caller) -> tuple[int, dict]:
         with self.lock:
+            ticked = self.lease.tick(self.clock())
             o = self.lease.ask(c.name, c.role, c.session.id, c.client, self.clock(), self.wall())
             view = self.lease.view(self.clock())
+        self._ticked(ticked)
         self._lease_audit(c, "lease request" if o.kind == "pending" else "lease grant", o)
         if o.kind == "granted":
             return 200, {"granted": True, "pilot": view["pilot"]}
@@ -264,8 +270,10 @@ class Security:
 
     def lease_answer(self, c: Caller, accept: bool) -> dict:
         with self.lock:
+            ticked = self.lease.tick(self.clock())
             o = self.lease.answer(c.session.id, c.client, accept, self.clock(), self.wall())
             view = self.lease.view(self.clock())
+        self._ticked(ticked)
         self._lease_audit(c, "lease answer " + ("accept" if accept else "refuse"), o)
         if o.kind == "denied":
             raise _refuse(403, "lease", o.text)
@@ -273,20 +281,26 @@ class Security:
 
     def lease_force(self, c: Caller) -> dict:
         with self.lock:
+            ticked = self.lease.tick(self.clock())
             o = self.lease.force(c.name, c.role, c.session.id, c.client, self.clock(), self.wall())
             view = self.lease.view(self.clock())
+        self._ticked(ticked)
         self._lease_audit(c, "lease force", o)
         return {"granted": True, "text": o.text, **view}
 
     def lease_release(self, c: Caller) -> dict:
         with self.lock:
+            ticked = self.lease.tick(self.clock())
             holds = self.lease.holds(c.session.id, c.client, self.clock())
             lease_id = self.lease.holder.lease if holds else ""
+        self._ticked(ticked)
         disarmed = None
         if holds and self._armed():  # never leave an armed robot without a pilot
             disarmed = self._disarm(c.name, lease_id, True)
         with self.lock:
+            ticked = self.lease.tick(self.clock())
             o = self.lease.release(c.session.id, c.client, self.clock())
+        self._ticked(ticked)
         self._lease_audit(c, "lease release", o)
         if o.kind == "denied":
             raise _refuse(403, "lease", o.text)
@@ -297,7 +311,10 @@ class Security:
         if c.session is None:
             return False
         with self.lock:
-            return self.lease.heartbeat(c.session.id, client or c.client, self.clock()).kind == "renewed"
+            ticked = self.lease.tick(self.clock())
+            ok = self.lease.heartbeat(c.session.id, client or c.client, self.clock()).kind == "renewed"
+        self._ticked(ticked)
+        return ok
 
     def tick(self) -> tuple[str, str, float]:
         """Expire silent leases (and make the robot safe), lapse requests; the pilot stream's
@@ -307,6 +324,11 @@ class Security:
             outs = self.lease.tick(now)
             h = self.lease.holder
             pilot = (h.user, h.lease, self.lease.expires_in(now)) if h is not None else ("", "", 0.0)
+        self._ticked(outs)
+        return pilot
+
+    def _ticked(self, outs: list[Outcome]) -> None:
+        """Report what a tick did (outside the lock): an expiry disarms the robot, audited."""
         for o in outs:
             if o.kind == "expired":
                 by = f"server: lease of {o.before.user} expired"
@@ -316,7 +338,6 @@ class Security:
                                   before={"lease": o.before.lease}, t_s=self.sim_time())
             else:
                 self._lease_audit(None, "lease request lapse", o)
-        return pilot
 
     # -- users (admin) ---------------------------------------------------------------------------
 
@@ -334,7 +355,9 @@ class Security:
                 if self._armed():
                     self._disarm(f"server: {h.user} {why}", h.lease, True)
                 with self.lock:
+                    ticked = self.lease.tick(self.clock())
                     outs = self.lease.drop_session(s.id, self.clock())
+                self._ticked(ticked)
                 for o in outs:
                     self._lease_audit(c, f"lease release ({why})", o)
 

@@ -144,7 +144,7 @@ class ConsoleSystem:
                  viser: bool = True, record: bool = True, arm: bool = True, plant: bool = True,
                  extra_server_args: tuple[str, ...] = (), command_timeout_periods: float = 30.0,
                  lockstep: bool = True, users: dict[str, tuple[str, str]] | None = None,
-                 lease_s: float = 3.0):
+                 lease_s: float = 3.0, controller: bool = True):
         self.workdir = Path(workdir)
         self.users = dict(self.USERS if users is None else users)
         self.lease_s = lease_s
@@ -157,7 +157,8 @@ class ConsoleSystem:
         self.viser = viser
         self.record = record
         self.arm = arm
-        self.with_plant = plant
+        self.with_plant = plant and controller
+        self.with_controller = controller
         self.extra = extra_server_args
         # the plant's watchdog, in control periods: the default 3 ms trips on a loaded 2-core
         # machine (a browser, the server, the plant and the controller share it), and every trip
@@ -218,6 +219,8 @@ class ConsoleSystem:
         if "uvms console: http://" not in line:
             self.stop()
             raise RuntimeError(f"console did not start: {line!r} {self.logs['server'].read_text()}")
+        if not self.with_controller:
+            return self
         common = ["--scenario", self.scenario, "--duration", str(self.duration_s)]
         self._spawn("controller", [str(UVMS), "controller", *common, *(["--arm"] if self.arm else []),
                                    *self._bus()])

@@ -72,6 +72,7 @@ def test_heartbeats_renew_and_silence_expires():
     s.ask("alice", "operator", "sa", "ca", 0.0, 0.0)
     assert s.heartbeat("sa", "ca", 2.9).kind == "renewed"
     assert s.heartbeat("sb", "ca", 2.9).kind == "denied"  # another session cannot keep it alive
+    assert s.heartbeat("sa", "ca", 5.95).kind == "denied"  # too late, even before the tick says so
     assert s.tick(5.8) == []
     outs = s.tick(5.95)
     assert [o.kind for o in outs] == ["expired"] and outs[0].before.user == "alice"

@@ -1,0 +1,435 @@
+"""Who may command the robot (issue 6), against the real server: ``python -m uvms.server`` under
+uvicorn with the controller and the plant on a private loopback bus, logged in as real users.
+
+Every state-changing route (enumerated from the app's own OpenAPI, so that a new one cannot be
+forgotten) refuses anonymous callers and viewers; websockets with a forged Origin or without a
+session are refused at the handshake; CSRF, replays, stale commands, the rate limit (not the
+e-stop), brute-force throttling; one pilot at a time with takeover asked, refused, accepted and
+forced; a silent pilot's lease expires and the controller disarms; the audit log says each of
+these with its outcome; a first start makes a one-time admin password that must be changed."""
+
+from __future__ import annotations
+
+import asyncio
+import re
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+import websockets
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from console_helpers import ConsoleSystem, pid_alive  # noqa: E402
+
+LEASE_S = 1.5
+
+
+@pytest.fixture(scope="module")
+def system(tmp_path_factory):
+    s = ConsoleSystem(tmp_path_factory.mktemp("security"), scenario="tank", viser=True, record=False,
+                      lease_s=LEASE_S)
+    s.start()
+    try:
+        yield s
+    finally:
+        pids = s.pids()
+        s.stop()
+        time.sleep(0.2)
+        assert not [p for p in pids if pid_alive(p)], "a process survived the system"
+
+
+def audit_after(system, mark: int, **match) -> list[dict]:
+    """Audit entries after id ``mark`` whose fields contain (``what``, ``why``) or equal the
+    others."""
+    out = []
+    for e in system.audit():
+        if e["id"] <= mark:
+            continue
+        if all((v in (e.get(k) or "")) if k in ("what", "why") else e.get(k) == v for k, v in match.items()):
+            out.append(e)
+    return out
+
+
+def last_id(system) -> int:
+    a = system.audit()
+    return a[-1]["id"] if a else 0
+
+
+def concrete(path: str) -> str:
+    return re.sub(r"\{[^}]+\}", "op2", path)
+
+
+def test_every_state_changing_endpoint_refuses_anonymous_callers_and_viewers(system):
+    spec = system.admin().get("/api/openapi.json").json()
+    changing = sorted((m.upper(), p) for p, ops in spec["paths"].items() for m in ops
+                      if m.upper() in ("POST", "DELETE", "PUT", "PATCH"))
+    # the enumeration is the app's own: a sanity floor, not the list
+    assert {("POST", "/api/ops"), ("POST", "/api/params"), ("POST", "/api/reference"),
+            ("POST", "/api/lease/request"), ("POST", "/api/users"), ("DELETE", "/api/users/{name}")} <= set(changing)
+    anon = system.client()
+    viewer = system.login("viewer")
+    mark = last_id(system)
+    for method, path in changing:
+        url = concrete(path)
+        r = anon.request(method, url, json={}, headers={"Origin": system.url})
+        if path == "/api/login":
+            assert r.status_code in (401, 422), (path, r.status_code)  # the door itself
+            continue
+        assert r.status_code == 401 and r.json()["detail"]["code"] == "login", (method, path, r.text)
+        if path in ("/api/logout", "/api/password"):
+            continue  # a viewer's own session: not commands
+        r = viewer.command(method, url, json={})
+        assert r.status_code == 403 and r.json()["detail"]["code"] == "role", (method, path, r.text)
+    # and every GET of the API but the session needs a session too
+    for p, ops in spec["paths"].items():
+        if "get" in ops and p != "/api/session":
+            assert anon.get(concrete(p)).status_code == 401, p
+    assert anon.get("/api/openapi.json").status_code == 401
+    assert system.get("/").status_code == 200  # the page (and its login) is public
+    refused = audit_after(system, mark, outcome="refused")
+    assert any(e["who"] == "" and e["what"] == "POST /api/ops" and e["why"].startswith("login") for e in refused)
+    assert any(e["who"] == "viewer" and e["role"] == "viewer" and e["what"] == "POST /api/ops"
+               and e["why"].startswith("role") for e in refused)
+
+
+def test_a_viewer_sees_everything(system):
+    v = system.login("viewer")
+    for p in ("/api/status", "/api/params", "/api/reference", "/api/events", "/api/lease", "/api/description",
+              "/api/recordings", "/viser/"):
+        assert v.get(p).status_code == 200, p
+    assert v.get("/api/users").status_code == 403 and v.get("/api/audit").status_code == 403
+
+
+def ws_status(url: str, headers: dict, subprotocols=None) -> int:
+    async def go() -> int:
+        try:
+            async with websockets.connect(url, additional_headers=headers, subprotocols=subprotocols,
+                                          max_size=None, open_timeout=10):
+                return 101
+        except websockets.exceptions.InvalidStatus as e:
+            return e.response.status_code
+    return asyncio.run(go())
+
+
+def test_a_forged_origin_or_no_session_is_refused_on_the_websockets(system):
+    import viser
+
+    op = system.login("op")
+    base = system.url.replace("http", "ws")
+    good = op.ws_headers()
+    mark = last_id(system)
+    for path, proto in (("/ws/telemetry", None), ("/viser", [f"viser-v{viser.__version__}"])):
+        assert ws_status(base + path, good, proto) == 101, path
+        assert ws_status(base + path, op.ws_headers(origin="http://evil.example"), proto) == 403, path
+        assert ws_status(base + path, {"Cookie": good["Cookie"]}, proto) == 403, path  # no Origin at all
+        assert ws_status(base + path, {"Origin": system.url}, proto) == 403, path  # no session
+        assert ws_status(base + path, {"Origin": system.url, "Cookie": "uvms_session=forged"}, proto) == 403
+    refused = audit_after(system, mark, outcome="refused")
+    assert any(e["who"] == "op" and e["what"] == "websocket /ws/telemetry" and "evil.example" in e["why"]
+               for e in refused)
+    assert any(e["who"] == "op" and e["what"] == "websocket /viser" and e["why"].startswith("origin")
+               for e in refused)
+    assert any(e["who"] == "" and e["what"] == "websocket /viser" and e["why"].startswith("login") for e in refused)
+
+
+def test_a_missing_or_wrong_csrf_token_or_a_foreign_origin_is_refused(system):
+    op = system.login("op")
+    mark = last_id(system)
+    h = op.headers_for()
+    del h["X-CSRF-Token"]
+    r = op.post("/api/reference/preview", json={"path": {"type": "sine"}}, headers=h)
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "csrf"
+    r = op.command("POST", "/api/reference/preview", {"path": {"type": "sine"}},
+                   headers={"X-CSRF-Token": "guessed"})
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "csrf"
+    r = op.command("POST", "/api/reference/preview", {"path": {"type": "sine"}},
+                   headers={"Origin": "http://evil.example"})
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "origin"
+    other = system.login("op2")  # another session's token is no good either
+    r = op.command("POST", "/api/reference/preview", {"path": {"type": "sine"}}, headers={"X-CSRF-Token": other.csrf})
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "csrf"
+    assert op.command("POST", "/api/reference/preview", {"path": {"type": "sine"}}).status_code == 200
+    refused = audit_after(system, mark, who="op", outcome="refused", what="POST /api/reference/preview")
+    assert [e["why"].split(":")[0] for e in refused] == ["csrf", "csrf", "origin", "csrf"]
+
+
+def test_a_replayed_or_stale_command_is_refused(system):
+    # the pilot re-arms (armed already: the arm rebinds it to this lease); replays of a disarm
+    # would disarm it: none may pass
+    system.armed_and_tracking()
+    adm = system.admin()
+    mark = last_id(system)
+    r = adm.command("POST", "/api/ops", {"op": "arm"}, seq=10_000)
+    assert r.status_code == 200 and r.json()["accepted"] is True, r.text
+    adm.seq = 10_000
+    for seq in (10_000, 9_999):
+        r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=seq)
+        assert r.status_code == 409 and r.json()["detail"]["code"] == "replay", r.text
+    r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=10_001, sent_ms=adm.server_ms() - 60_000)
+    assert r.status_code == 409 and r.json()["detail"]["code"] == "stale"
+    assert "-60" in r.json()["detail"]["reasons"][0]
+    h = adm.headers_for(seq=10_002)
+    del h["X-Seq"]
+    r = adm.post("/api/ops", json={"op": "disarm"}, headers=h)
+    assert r.status_code == 409 and r.json()["detail"]["reasons"][0].startswith("X-Seq: header missing")
+    adm.seq = 10_002
+    time.sleep(0.3)
+    assert system.status()["controller_state"] == "armed"  # none of them disarmed it
+    a = audit_after(system, mark, who="admin", what="op ")
+    assert [(e["what"], e["outcome"]) for e in a] == [("op arm", "accepted")] + [("op disarm", "refused")] * 4
+    assert [e["why"].split(":")[0] for e in a[1:]] == ["replay", "replay", "stale", "headers"]
+
+
+def test_brute_force_login_is_throttled_even_for_the_right_password(system):
+    mark = last_id(system)
+    c = system.client()
+    for _ in range(5):
+        r = c.login("op2", "not-the-password")
+        assert r.status_code == 401 and r.json()["detail"]["reasons"] == ["wrong user name or password"]
+    r = c.login("nobody", "not-the-password")  # a wrong name reads the same
+    assert r.status_code in (401, 429)
+    r = c.login("op2", system.users["op2"][1])
+    assert r.status_code == 429 and r.json()["detail"]["code"] == "throttled"
+    wait_s = int(r.headers["Retry-After"])
+    assert 1 <= wait_s <= 300
+    time.sleep(wait_s + 0.2)
+    r = c.login("op2", system.users["op2"][1])
+    assert r.status_code == 200, r.text
+    a = audit_after(system, mark, what="login")
+    mine = [e for e in a if e["who"] == "op2"]
+    assert [e["outcome"] for e in mine] == ["refused"] * 6 + ["accepted"]
+    assert mine[4]["why"] == "wrong user name or password; locked for 2 s"
+    assert mine[5]["why"].startswith("throttled")
+    text = system.audit_file.read_text()
+    assert "not-the-password" not in text and system.users["op2"][1] not in text  # no password in the log
+
+
+def hand_over(system, to) -> None:
+    """The admin helper (holding the lease, the controller armed) hands the lease to ``to`` on
+    request: the controller stays armed (releasing would disarm it, and the tank scenario loses
+    its contact when disarmed)."""
+    system.armed_and_tracking()
+    adm = system.admin()
+    to.keep_lease()
+    r = to.command("POST", "/api/lease/request")
+    assert r.status_code == 202 and r.json()["text"] == "asked admin", r.text
+    assert adm.command("POST", "/api/lease/answer", {"accept": True}).json()["accepted"] is True
+    assert to.command("POST", "/api/ops", {"op": "arm"}).json()["accepted"] is True  # bound to its lease
+    system.wait(lambda s: s["controller_state"] == "armed" and s["pilot"]["user"] == to.user, 10.0)
+
+
+def test_two_operators_cannot_both_command_and_a_takeover_asks_the_holder(system):
+    a, b = system.login("op"), system.login("op2")
+    b.keep_lease()
+    try:
+        hand_over(system, a)
+        mark = last_id(system)
+        r = b.command("POST", "/api/ops", {"op": "disarm"})
+        assert r.status_code == 403 and r.json()["detail"]["code"] == "lease" and "op holds" in r.text
+        # the takeover asks the holder, who refuses: nothing moves
+        r = b.command("POST", "/api/lease/request")
+        assert r.status_code == 202 and r.json() == {"granted": False, "pending": True, "text": "asked op"}
+        st = system.status()
+        assert st["pilot"]["user"] == "op" and st["pilot"]["client"] == a.client_id
+        assert st["lease_request"]["user"] == "op2"
+        assert b.command("POST", "/api/lease/answer", {"accept": True}).status_code == 403  # not the holder
+        assert a.command("POST", "/api/lease/answer", {"accept": False}).json()["accepted"] is False
+        assert system.status()["pilot"]["user"] == "op" and system.status()["lease_request"] is None
+        assert b.command("POST", "/api/ops", {"op": "disarm"}).status_code == 403
+        # asked again, the holder accepts: the lease moves, the controller stays armed
+        assert b.command("POST", "/api/lease/request").status_code == 202
+        assert a.command("POST", "/api/lease/answer", {"accept": True}).json()["accepted"] is True
+        st = system.status()
+        assert st["pilot"]["user"] == "op2" and st["pilot"]["client"] == b.client_id
+        r = a.command("POST", "/api/ops", {"op": "disarm"})
+        assert r.status_code == 403 and "op2 holds" in r.text
+        assert b.get("/api/session", headers={"X-Client-Id": b.client_id}).json()["holder"] is True
+        assert a.get("/api/session", headers={"X-Client-Id": a.client_id}).json()["holder"] is False
+        time.sleep(1.0)
+        assert system.status()["controller_state"] == "armed"  # a hand-over keeps it armed
+        # an operator cannot force; an admin can, at once
+        r = a.command("POST", "/api/lease/force")
+        assert r.status_code == 403 and r.json()["detail"]["code"] == "role"
+        adm = system.admin()
+        assert adm.command("POST", "/api/lease/force").json()["pilot"]["user"] == "admin"
+        adm.keep_lease()
+        assert b.command("POST", "/api/ops", {"op": "disarm"}).status_code == 403
+        time.sleep(1.0)
+        assert system.status()["controller_state"] == "armed"
+        a_ = audit_after(system, mark)
+        seq = [(e["who"], e["what"], e["outcome"]) for e in a_ if e["what"].startswith("lease")
+               and e["what"] != "lease heartbeat"]
+        assert seq == [("op2", "lease request", "accepted"),
+                       ("op2", "lease answer accept", "refused"), ("op", "lease answer refuse", "accepted"),
+                       ("op2", "lease request", "accepted"), ("op", "lease answer accept", "accepted"),
+                       ("op", "lease force", "refused"), ("admin", "lease force", "accepted")], seq
+        forced = [e for e in a_ if e["what"] == "lease force" and e["outcome"] == "accepted"][0]
+        assert forced["before"]["user"] == "op2" and forced["after"]["user"] == "admin"
+        assert any(e["who"] == "op2" and e["what"] == "op disarm" and e["why"].startswith("lease: op disarm: op holds")
+                   for e in a_)
+    finally:
+        a.stop_heartbeats()
+        b.stop_heartbeats()
+
+
+def test_a_silent_pilot_loses_the_lease_and_the_robot_goes_safe(system):
+    adm = system.admin()
+    op = system.login("op")
+    hand_over(system, op)
+    lease_id = system.status()["pilot"]["lease"]
+    st = system.status()
+    assert st["controller_state"] == "armed" and st["pilot"]["user"] == "op"
+    mark = last_id(system)
+    op.stop_heartbeats()  # the browser goes silent
+    st = system.wait(lambda s: s["controller_state"] == "disarmed", LEASE_S + 10.0, "disarmed after the expiry")
+    assert st["pilot"] is None and not st["armed"]
+    time.sleep(0.5)
+
+    async def last_samples():
+        async with websockets.connect(system.url.replace("http", "ws") + "/ws/telemetry",
+                                      additional_headers=adm.ws_headers(), max_size=None) as ws:
+            got = []
+            while len(got) < 20:
+                import json
+
+                got += json.loads(await asyncio.wait_for(ws.recv(), 5.0))["samples"]
+            return got
+
+    samples = asyncio.run(last_samples())
+    assert all(s["s"] == "disarmed" and not any(s["tau"]) for s in samples[-10:])  # zero effort
+    r = op.command("POST", "/api/ops", {"op": "arm"})
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "lease"  # no silent resurrection
+    exp = audit_after(system, mark, what="lease expiry")
+    assert len(exp) == 1 and exp[0]["who"] == "server" and exp[0]["before"]["user"] == "op"
+    assert exp[0]["before"]["lease"] == lease_id and exp[0]["after"] is None
+    dis = audit_after(system, mark, who="server", what="op disarm")
+    assert dis and dis[0]["why"].startswith("server: lease of op expired")
+    evs = adm.get("/api/events?limit=500").json()
+    assert any(e["source"] == "controller" and e["kind"] == "audit" and
+               e["text"].startswith("disarm by server: lease of op expired") for e in evs)
+
+
+def test_the_rate_limit_refuses_a_flood_but_never_the_estop(system):
+    op = system.login("op")
+    stop = threading.Event()
+    codes: list[tuple[float, int]] = []
+    lock = threading.Lock()
+
+    def flood() -> None:
+        cid = uuid.uuid4().hex[:12]  # a client id per thread: each its own strictly increasing seq
+        seq = 0
+        while not stop.is_set():
+            seq += 1
+            r = op.command("POST", "/api/camera?preset=side", seq=seq, client_id=cid)
+            with lock:
+                codes.append((time.monotonic(), r.status_code))
+
+    threads = [threading.Thread(target=flood, daemon=True) for _ in range(6)]
+    mark = last_id(system)
+    for t in threads:
+        t.start()
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any(c == 429 for _, c in codes):
+            time.sleep(0.05)
+        assert any(c == 429 for _, c in codes), "no 429 from the flood"
+        t0 = time.monotonic()
+        r = op.command("POST", "/api/ops", {"op": "estop"})
+        t1 = time.monotonic()
+        while time.monotonic() < t1 + 10 and not any(c == 429 and t > t1 for t, c in codes):
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=15)
+    assert r.status_code == 200 and r.json()["accepted"] is True, r.text
+    # the bucket was empty before and after the e-stop, the flood refused all along
+    assert any(c == 429 and t < t0 for t, c in codes) and any(c == 429 and t > t1 for t, c in codes)
+    system.wait(lambda s: s["controller_state"] == "estop", 5.0)
+    assert audit_after(system, mark, who="op", what="op estop", outcome="accepted")
+    rate = audit_after(system, mark, who="op", what="camera side", outcome="refused")
+    assert rate and all(e["why"].startswith("rate: more than 20 commands/s") for e in rate)
+    # the e-stop latched: reset it from another session (this one's bucket is empty); it runs
+    # after the tests that need an armed controller (the tank loses its contact when stopped)
+    adm = system.admin()
+    system.ensure_lease(adm)
+    assert adm.command("POST", "/api/ops", {"op": "reset"}).json()["accepted"] is True
+
+
+def test_the_audit_log_is_readable_by_admins_only_and_pages(system):
+    adm = system.admin()
+    op = system.login("op")
+    r = op.get("/api/audit")
+    assert r.status_code == 403 and r.json()["detail"]["code"] == "role"
+    entries = adm.get("/api/audit?limit=1000").json()["entries"]
+    on_disk = system.audit()
+    assert entries == on_disk[:1000]
+    page = adm.get(f"/api/audit?after={on_disk[-3]['id']}").json()["entries"]
+    assert [e["id"] for e in page] == [e["id"] for e in on_disk[-2:]]
+    assert set(entries[0]) == {"id", "wall", "t_s", "who", "role", "client", "ip", "what", "before", "after",
+                               "outcome", "why"}
+    assert audit_after(system, 0, who="op", what="audit read", outcome="refused")
+
+
+def test_admins_manage_users_and_every_change_is_audited(system):
+    adm = system.admin()
+    mark = last_id(system)
+    r = adm.command("POST", "/api/users", {"name": "dana", "role": "viewer"})
+    assert r.status_code == 200 and r.json()["must_change"] is True
+    pw = r.json()["password"]
+    assert len(pw) >= 10 and pw not in system.users_file.read_text()
+    r = adm.command("POST", "/api/users", {"name": "Dana!", "role": "viewer"})
+    assert r.status_code == 422 and "name 'Dana!'" in r.json()["detail"]["reasons"][0]
+    r = adm.command("POST", "/api/users", {"name": "erin", "role": "operator", "password": "short"})
+    assert r.status_code == 422 and "at least 10 characters" in r.json()["detail"]["reasons"][0]
+    d = system.login("dana", pw)
+    assert d.get("/api/status").json()["detail"]["code"] == "must-change-password"
+    assert adm.command("POST", "/api/users/dana", {"role": "operator"}).json()["role"] == "operator"
+    assert d.get("/api/session").status_code == 401  # a role change ends the user's sessions
+    names = {u["name"]: u for u in adm.get("/api/users").json()["users"]}
+    assert names["dana"]["role"] == "operator"
+    reset = adm.command("POST", "/api/users/dana", {"reset_password": True}).json()
+    assert reset["must_change"] and reset["password"] != pw
+    assert adm.command("DELETE", "/api/users/dana").json() == {"removed": "dana"}
+    assert adm.command("DELETE", "/api/users/dana").status_code == 422
+    assert system.client().login("dana", reset["password"]).status_code == 401
+    a = [(e["what"], e["outcome"]) for e in audit_after(system, mark, who="admin") if e["what"].startswith("user")]
+    assert a == [("user add dana", "accepted"), ("user add Dana!", "refused"), ("user add erin", "refused"),
+                 ("user role dana", "accepted"), ("user password reset dana", "accepted"),
+                 ("user remove dana", "accepted"), ("user remove dana", "refused")]
+    text = system.users_file.read_text() + system.audit_file.read_text()
+    assert all(p not in text for _, p in system.users.values()) and reset["password"] not in text
+
+
+def test_the_first_start_creates_admin_with_a_one_time_password_that_must_be_changed(tmp_path):
+    with ConsoleSystem(tmp_path, users={}, controller=False, viser=False, record=False) as s:
+        line = [ln for ln in s.first_lines if "first start" in ln]
+        assert len(line) == 1, s.first_lines
+        m = re.search(r'created user "admin" with one-time password (\S+) \((.+)\); log in and choose a new one',
+                      line[0])
+        assert m and Path(m.group(2)) == s.users_file
+        pw = m.group(1)
+        assert pw not in s.users_file.read_text() and "$argon2id$" in s.users_file.read_text()
+        c = s.client()
+        body = c.login("admin", pw).json()
+        assert body["must_change_password"] is True and body["role"] == "admin"
+        for path in ("/api/status", "/api/users", "/api/audit"):
+            r = c.get(path)
+            assert r.status_code == 403 and r.json()["detail"]["code"] == "must-change-password", path
+        r = c.command("POST", "/api/ops", {"op": "estop"})
+        assert r.status_code == 403 and r.json()["detail"]["code"] == "must-change-password"
+        r = c.command("POST", "/api/password", {"old": pw, "new": pw})
+        assert r.status_code == 422 and "differ" in r.json()["detail"]["reasons"][0]
+        r = c.command("POST", "/api/password", {"old": "wrong-old-password", "new": "a-new-admin-pass"})
+        assert r.status_code == 403
+        r = c.command("POST", "/api/password", {"old": pw, "new": "a-new-admin-pass"})
+        assert r.status_code == 200 and r.json()["must_change_password"] is False
+        assert c.get("/api/status").status_code == 200
+        assert "a-new-admin-pass" not in s.users_file.read_text()
+        assert s.client().login("admin", pw).status_code == 401  # the one-time password is gone
+        a = [(e["what"], e["outcome"]) for e in s.audit() if e["what"] == "password change"]
+        assert a == [("password change", "refused"), ("password change", "refused"), ("password change", "accepted")]
