@@ -99,7 +99,8 @@ class ReferenceBody(BaseModel):
                                                            "default: the current force reference")
     orientation: dict[str, Any] | None = Field(None, description="{rpy_rad: [r, p, y]}; default: current")
     from_tool: bool = Field(False, description="start at the tool's position when the request arrives: "
-                                               "prepended to points_m (waypoints), or as start_m (line)")
+                                               "prepended to points_m (waypoints), as start_m (line), or "
+                                               "center_m = tool - radius_m (cos, sin)(phase_rad) (circle)")
     by: str = Field("operator", max_length=64, description="ignored: the session's user is who asks")
 
 
@@ -168,8 +169,14 @@ def _specs(console: ConsoleBus, body: ReferenceBody):
             spec["points_m"] = [here] + list(spec.get("points_m") or [])
         elif spec.get("type") == "line":
             spec["start_m"] = here
+        elif spec.get("type") == "circle":
+            # the circle passes through the tool at its start angle: centre = tool - r (cos, sin)
+            r, ph = spec.get("radius_m", 0.03), spec.get("phase_rad", 0.0)
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (r, ph)):
+                raise ValueError("from_tool: radius_m and phase_rad must be numbers")
+            spec["center_m"] = [here[0] - r * float(np.cos(ph)), here[1] - r * float(np.sin(ph))]
         else:
-            raise ValueError("from_tool: only for waypoints and line paths")
+            raise ValueError("from_tool: only for waypoints, line and circle paths")
     try:
         path = msgspec.convert(spec, PathReference)
         force = (msgspec.convert(body.force, ForceReference) if body.force is not None
