@@ -43,9 +43,9 @@ from uvms.bus.session import BusConfig, BusNode
 from .config import ControllerSettings, ReferenceConfig
 from .kinematics import quat_to_rot, tool_pose
 from .law import Law
-from .params import apply_changes, check_live_change, flatten
+from .params import apply_changes, check_live_change, envelope_check, flatten, force_band_check
 from .ppc import CHANNELS, ControllerInput
-from .references import compile_reference
+from .references import compile_reference, force_function
 from .supervisor import (
     PilotSeen,
     Supervisor,
@@ -133,7 +133,7 @@ class ControllerNode:
         n.subscribe("state", self._on_state)
         n.subscribe("ops", self._on_ops)
         n.subscribe("pilot", self._on_pilot)
-        n.subscribe("reference", self._on_reference)
+        n.subscribe("reference", self._on_reference, inline=False)  # validation and checks take ms
         n.queryable("params", self._on_params)
         n.declare_alive("controller")
         n.watch_alive("*", self._on_alive)
@@ -255,17 +255,21 @@ class ControllerNode:
             self.event("reference", "warning", f"reference refused: {exc}", msg.t_s)
             return
         fn = _shifted(compile_reference(cfg), msg.start_t_s)
-        with self._lock:
-            inp, t0 = self._last_inp, self._t0
-            reasons = []
-            if inp is not None and t0 is not None and effort_allowed(self.sup):
-                e_new = self._errors_for(inp, fn(inp.t_s))
-                P = self.law.params
-                from .params import envelope_check
-
-                reasons = envelope_check(P.M_lower, P.M_upper, P.rho_inf, P.decay, e_new,
-                                         inp.t_s - t0)
-            if not reasons:
+        with self._lock:  # a snapshot: the checks run outside the lock (the law must not wait)
+            inp, t0, armed = self._last_inp, self._t0, effort_allowed(self.sup)
+            P, perf = self.law.params, self.settings.performance
+        reasons = []
+        if inp is not None and t0 is not None and armed:
+            # while armed: the new reference keeps the current errors inside their envelopes and
+            # its force keeps the design's floor and ceiling from now on (section 3)
+            reasons = envelope_check(P.M_lower, P.M_upper, P.rho_inf, P.decay,
+                                     self._errors_for(inp, fn(inp.t_s)), inp.t_s - t0)
+            force = force_function(cfg.force)
+            start = msg.start_t_s
+            reasons += force_band_check(P, perf.force_min_N, perf.force_max_N,
+                                        lambda t: force(max(0.0, t - start))[0], inp.t_s, inp.t_s - t0)
+        if not reasons:
+            with self._lock:
                 self.ref_fn = fn
                 self.settings = self.settings.model_copy(update={"reference": cfg})
         if reasons:

@@ -135,6 +135,29 @@ def design_check(settings: ControllerSettings, params, *, horizon_s: float = DES
     return [f"design {v.name} ({v.channel}): {v.detail}" for v in report.violations if v.name in DESIGN_CHECKS]
 
 
+def force_band_check(params, force_min_N: float, force_max_N: float, f_d, t_now_s: float,
+                     t_since_start_s: float, *, horizon_s: float = DESIGN_HORIZON_S,
+                     n_samples: int = 4001) -> list[str]:
+    """The contact floor and force ceiling of section 3 for a new force reference taking over at
+    controller time ``t_now_s``, the running envelope being ``t_since_start_s`` old:
+    f_d(t_now + s) - M_lower rho_f(t_since + s) > f_min and f_d(t_now + s) + M_upper rho_f(t_since + s)
+    < f_max for s in [0, horizon_s] (eqs. 11-12). ``f_d``: controller time (s) -> N. One reason
+    per broken inequality, with the worst instant and value."""
+    s = np.linspace(0.0, float(horizon_s), int(n_samples))
+    fd = np.array([f_d(float(t_now_s + x)) for x in s])
+    r = rho_fn(t_since_start_s + s, params.M_lower[0], params.M_upper[0], params.rho_inf[0], params.decay[0])
+    low, high = fd - params.M_lower[0] * r, fd + params.M_upper[0] * r
+    reasons = []
+    i, j = int(np.argmin(low)), int(np.argmax(high))
+    if not low[i] > force_min_N:
+        reasons.append(f"design contact-floor (f): f_d - M_lower rho_f = {low[i]:.6g} N at {s[i]:.3g} s from now "
+                       f"<= f_min = {force_min_N:g} N (section 3, eqs. 11-12)")
+    if not high[j] < force_max_N:
+        reasons.append(f"design force-ceiling (f): f_d + M_upper rho_f = {high[j]:.6g} N at {s[j]:.3g} s from now "
+                       f">= f_max = {force_max_N:g} N (section 3, eqs. 11-12)")
+    return reasons
+
+
 def check_live_change(params_new, e_now: np.ndarray | None, t_since_start_s: float | None,
                       settings_new: ControllerSettings | None = None) -> list[str]:
     """Why a rebuilt PPCParams may not replace the running one: the design checks of

@@ -37,8 +37,8 @@ import numpy as np
 
 from .kinematics import rpy_to_rot
 
-__all__ = ["Reference", "reference_at", "compile_reference", "STEP_RISE_S", "min_jerk", "circle_angle",
-           "circle_point"]
+__all__ = ["Reference", "reference_at", "compile_reference", "force_function", "STEP_RISE_S", "min_jerk",
+           "circle_angle", "circle_point"]
 
 #: Rise time of the smoothed force step (s).
 STEP_RISE_S = 0.5
@@ -207,6 +207,12 @@ def _path_fn(cfg) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
 
         return f
     raise ValueError(f"reference.path.type: unknown {kind!r} (sine | line | waypoints | circle)")
+
+
+def force_function(force_cfg) -> Callable[[float], tuple[float, float]]:
+    """t -> (f_d (N), fdot_d (N/s)) of a ``[reference.force]`` config alone (cheap: no path, no
+    orientation), as :func:`compile_reference` evaluates it."""
+    return _force_fn(force_cfg)
 
 
 def compile_reference(ref_cfg) -> Callable[[float], Reference]:

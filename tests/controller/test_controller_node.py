@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from _ctrl_helpers import wait_until
 
-from uvms.bus.messages import Command, Event, Ops, ParamsRequest, Pilot, State
+from uvms.bus.messages import CirclePath, Command, Event, ForceReference, Ops, ParamsRequest, Pilot, Reference, State
 from uvms.bus.session import BusConfig, BusNode, free_port
 from uvms.controller.config import ReferenceConfig, SinePathConfig
 from uvms.controller.kinematics import robot_description, tool_pose
@@ -223,6 +223,20 @@ def test_a_live_change_while_armed_must_pass_the_design_checks(rig):
     ok = ask(**{"performance.force.M_upper": 0.999})
     assert ok.accepted and ok.params["performance.force.M_upper"] == 0.999
     assert all(c.armed for c in rig.commands_after(rig.n_commands() - 5))
+
+
+def test_a_new_reference_while_armed_must_keep_the_force_band(rig):
+    rig.op("arm")
+    rig.wait_event("audit", "arm by test: accepted")
+    pub = rig.bus.publisher("reference")
+    assert pub.wait_matching(10.0)
+    pub.put(Reference(robot="uvms", t_s=0.0, force=ForceReference(value_N=0.4), path=CirclePath(center_m=(-0.03, 0.0))))
+    ev = rig.wait_event("reference", "reference refused")
+    assert "design contact-floor (f)" in ev.text and ev.severity == "warning"
+    # a circle from the tool's point at the same force: accepted, and the law tracks it
+    pub.put(Reference(robot="uvms", t_s=0.0, path=CirclePath(center_m=(-0.03, 0.0)), start_t_s=0.0))
+    rig.wait_event("reference", "new reference")
+    assert rig.ctrl.settings.reference.path.type == "circle"
 
 
 def test_pilot_timeout_setting():

@@ -3,11 +3,19 @@ current envelopes and through the design checks (issue 6)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from uvms.controller.kinematics import robot_description
-from uvms.controller.params import apply_changes, check_live_change, design_check, envelope_check
+from uvms.controller.params import (
+    apply_changes,
+    check_live_change,
+    design_check,
+    envelope_check,
+    force_band_check,
+)
 from uvms.loop import controller_tau_max
 from uvms.runner import law_from_settings
 from uvms.scenario import load_scenario
@@ -55,3 +63,16 @@ def test_design_and_envelope_reasons_add_up():
     reasons = check_live_change(params, np.array([0.0, 0.02, 0.0, 0.0, 0.0, 0.0]), 3.0, new)
     assert any(r.startswith("design contact-floor") for r in reasons)
     assert any(r.startswith("envelope y") for r in reasons)
+
+
+def test_force_band_of_a_new_force_reference_from_the_running_envelope():
+    """A force reference taking over at 3 s into the envelope is checked against rho_f from 3 s on
+    (not from 0): 3 N passes there though 3 - 3.9 rho_f(0) < f_min, 0.5 N breaks the floor."""
+    _, params = rebuilt({"performance.position.rho_inf": 0.03})
+    assert force_band_check(params, 0.1, 5.0, lambda t: 3.0, 10.0, 3.0) == []
+    floor = force_band_check(params, 0.1, 5.0, lambda t: 0.5, 10.0, 3.0)
+    assert len(floor) == 1 and floor[0].startswith("design contact-floor (f)") and "f_min = 0.1 N" in floor[0]
+    ceiling = force_band_check(params, 0.1, 5.0, lambda t: 4.0 + 0.95 * math.sin(t), 10.0, 3.0)
+    assert len(ceiling) == 1 and ceiling[0].startswith("design force-ceiling (f)")
+    # from the envelope's start the same 3 N would not do: the band is the running one
+    assert force_band_check(params, 0.1, 5.0, lambda t: 3.0, 0.0, 0.0)[0].startswith("design contact-floor")
