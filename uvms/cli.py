@@ -357,7 +357,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     s = _scenario_with_sets(args)  # validate here: a bad file fails before any process starts
     del s
-    return up(args.scenario, args.set, _bus_cfg(args), args.lockstep, args.duration)
+    return up(args.scenario, args.set, _bus_cfg(args), args.lockstep, args.duration, users_file=args.users)
 
 
 def _add_bus_processes(sub: Any) -> None:
@@ -378,12 +378,99 @@ def _add_bus_processes(sub: Any) -> None:
         if name == "sim":
             p.add_argument("--command-timeout", type=_positive_float, default=3.0, metavar="PERIODS",
                            help="watchdog: go safe when the command is older than this many control periods (default 3)")
+        if name == "up":
+            p.add_argument("--users", metavar="FILE",
+                           help="the console's users file (default $XDG_CONFIG_HOME/uvms/users.toml; a first "
+                                "start creates it with user admin and prints a one-time password)")
         if name == "controller":
             p.add_argument("--arm", action="store_true", help="arm at start (default: start disarmed)")
             p.add_argument("--telemetry-every", type=_positive_int, default=10, metavar="N",
                            help="publish telemetry every N samples (default 10: 100 Hz at 1 kHz)")
         add_bus_arguments(p)
         p.set_defaults(handler=handler)
+
+
+# --------------------------------------------------------------------------------------------
+# uvms users add|list|remove|passwd|role: the console's users file
+# --------------------------------------------------------------------------------------------
+
+
+def _read_password(prompt: str) -> str | None:
+    """A password from stdin when piped (its first line), else typed twice on the terminal;
+    None when the terminal answer is empty (then one is generated)."""
+    if not sys.stdin.isatty():
+        return sys.stdin.readline().rstrip("\r\n")
+    import getpass
+
+    first = getpass.getpass(f"{prompt} (empty: generate a one-time password): ")
+    if not first:
+        return None
+    if getpass.getpass("again: ") != first:
+        raise ValueError("password: the two entries differ")
+    return first
+
+
+def _cmd_users(args: argparse.Namespace) -> int:
+    from uvms.server.auth import UserError, UserStore, default_users_path
+
+    store = UserStore(args.users or default_users_path())
+    try:
+        if args.action == "list":
+            users = store.list()
+            if not users:
+                print(f"no users in {store.path}")
+            for u in users:
+                note = "  (one-time password: must change it)" if u["must_change"] else ""
+                print(f"{u['name']:<32}  {u['role']:<8}{note}".rstrip())
+        elif args.action == "add":
+            pw = _read_password(f"password for {args.name}")
+            got = store.add(args.name, args.role, pw or None)
+            if pw:
+                print(f"added {args.name} ({args.role}) to {store.path}")
+            else:
+                print(f"added {args.name} ({args.role}) to {store.path} with one-time password {got} "
+                      "(to be changed at the first login)")
+        elif args.action == "remove":
+            store.remove(args.name)
+            print(f"removed {args.name} from {store.path} (a running console ends their sessions at their "
+                  "next request)")
+        elif args.action == "passwd":
+            if store.get(args.name) is None:
+                raise UserError(f"name {args.name!r}: no such user")
+            pw = _read_password(f"new password for {args.name}")
+            got = store.set_password(args.name, pw or None)
+            print(f"password of {args.name} changed" + ("" if pw else f": one-time password {got}"))
+        elif args.action == "role":
+            store.set_role(args.name, args.role)
+            print(f"{args.name} is now {args.role}")
+    except (UserError, ValueError) as e:
+        _err(f"uvms users: {e}")
+        return EXIT_BAD_INPUT
+    return EXIT_OK
+
+
+def _add_users(sub: Any) -> None:
+    from uvms.server.auth import ROLES
+
+    p = sub.add_parser("users", help="manage the console's users (names, roles, passwords)",
+                       description="Manage the console's users file (argon2id hashes only, mode 0600). "
+                                   "Passwords come from stdin when piped, else are typed (or generated: a "
+                                   "one-time password the user must change at the first login).")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--users", metavar="FILE", help="the users file (default $XDG_CONFIG_HOME/uvms/users.toml)")
+    actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    actions.add_parser("list", parents=[common], help="list the users and their roles")
+    a = actions.add_parser("add", parents=[common], help="add a user")
+    a.add_argument("name")
+    a.add_argument("--role", required=True, choices=ROLES)
+    a = actions.add_parser("remove", parents=[common], help="remove a user")
+    a.add_argument("name")
+    a = actions.add_parser("passwd", parents=[common], help="set a user's password")
+    a.add_argument("name")
+    a = actions.add_parser("role", parents=[common], help="change a user's role")
+    a.add_argument("name")
+    a.add_argument("role", choices=ROLES)
+    p.set_defaults(handler=_cmd_users)
 
 
 # --------------------------------------------------------------------------------------------
@@ -464,6 +551,7 @@ COMMANDS: dict[str, Register] = {
     "bus": _add_bus_processes,
     "rig": _add_rig,
     "standin-rig": _add_standin_rig,
+    "users": _add_users,
 }
 """Subcommand name -> the function that registers it. Add ``run``, ``design``, ``report``, ``up`` here."""
 

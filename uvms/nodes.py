@@ -141,12 +141,28 @@ def _stop_on_signals(fn) -> None:
             pass
 
 
+def _forward_console(out, stream, started: threading.Event) -> None:
+    """Forward the console server's stdout: its first-start line (the one-time admin password)
+    as it is, its "uvms console: http://..." line as the console's address once it listens, and
+    every later line."""
+    for line in out:
+        line = line.rstrip("\n")
+        if line.startswith("uvms console: http://"):
+            print(f"uvms up: console at {line.split(': ', 1)[1]}", file=stream, flush=True)
+            started.set()
+        elif line:
+            print(line, file=stream, flush=True)
+    started.set()  # the server ended before listening: do not wait for it
+
+
 def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, duration: float | None,
-       status_every_s: float = 1.0, stream=sys.stdout) -> int:
+       status_every_s: float = 1.0, stream=sys.stdout, users_file: str | None = None) -> int:
     """The embedded default: plant and controller as processes on loopback, watched from here.
 
     This process listens on the rendezvous endpoint; the children connect to it. Ctrl-C (or the
-    end of the scenario) stops everything; no process is left behind.
+    end of the scenario) stops everything; no process is left behind. The console's address is
+    printed once its server listens (with, on a first start, the one-time admin password it made
+    for ``users_file``).
     """
     from uvms.bus.session import DEFAULT_ENDPOINT, free_port
 
@@ -186,14 +202,20 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         desc = console_description(with_overrides(load_scenario(scenario_ref), _parse_sets(sets)), bus.robot)
         with socket.socket() as probe:
             port = 8765 if probe.connect_ex(("127.0.0.1", 8765)) != 0 else free_port()
-        procs.append(subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", json.dumps(desc),
-                                       "--port", str(port), *busargs], env=env, stdout=subprocess.DEVNULL))
-        print(f"uvms up: console at http://127.0.0.1:{port}/", file=stream, flush=True)
+        console = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", json.dumps(desc),
+                                    "--port", str(port), *busargs, *(["--users", str(users_file)] if users_file else [])],
+                                   env=env, stdout=subprocess.PIPE, text=True)
+        procs.append(console)
+        listening = threading.Event()
+        threading.Thread(target=_forward_console, args=(console.stdout, stream, listening), daemon=True,
+                         name="console-stdout").start()
         print(f"uvms up: plant and controller on {ep} (robot {bus.robot}); Ctrl-C stops",
               file=stream, flush=True)
         t_last = 0.0
         while not stopping.is_set() and procs[1].poll() is None:
             time.sleep(0.05)
+            if not listening.is_set():
+                continue  # the console's address comes first
             while events:
                 e = events.pop(0)
                 print(f"  [{e.severity}] {e.source}: {e.text}", file=stream, flush=True)

@@ -238,10 +238,16 @@ def test_ops_and_params_through_the_bus():
         hub.close()
 
 
-def test_uvms_up_starts_and_stops_cleanly_with_no_process_left():
-    proc = subprocess.Popen([str(UVMS), "up", "--scenario", "tank", "--duration", "60"],
+def test_uvms_up_starts_and_stops_cleanly_with_no_process_left(tmp_path):
+    """`uvms up` with a fresh users file: the console's first start makes a one-time admin
+    password and `uvms up` shows it, then the console's address once it listens (a login with
+    that password works there), then the status lines; Ctrl-C leaves no process behind."""
+    import httpx
+
+    users = tmp_path / "users.toml"
+    proc = subprocess.Popen([str(UVMS), "up", "--scenario", "tank", "--duration", "60", "--users", str(users)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            start_new_session=True)
+                            start_new_session=True, cwd=tmp_path)
     try:
         deadline = time.monotonic() + 60
         lines = []
@@ -251,6 +257,16 @@ def test_uvms_up_starts_and_stops_cleanly_with_no_process_left():
             if line.strip().startswith("t =") and "armed" in line:
                 break
         assert any("armed" in ln for ln in lines), "".join(lines)
+        first = [ln for ln in lines if "first start" in ln]
+        assert len(first) == 1 and str(users) in first[0], "".join(lines)
+        password = first[0].split("one-time password ")[1].split()[0]
+        at = [i for i, ln in enumerate(lines) if ln.startswith("uvms up: console at http://")]
+        status = [i for i, ln in enumerate(lines) if ln.strip().startswith("t =")]
+        assert at and status and at[0] < status[0], "".join(lines)
+        url = lines[at[0]].split("console at ")[1].strip().rstrip("/")
+        r = httpx.post(url + "/api/login", json={"username": "admin", "password": password}, timeout=10)
+        assert r.status_code == 200 and r.json()["must_change_password"] is True
+        assert password not in users.read_text()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
