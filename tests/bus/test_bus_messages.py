@@ -186,6 +186,11 @@ def test_reference_feeds_the_controllers_reference_builder():
     r = at(5.0)
     assert r.f_d_N == pytest.approx(3.0 + math.sin(5.0))
     assert r.p_d_m == pytest.approx([0.1, 0.0])  # the far end of the line at half a period
+    circle = M.Reference(robot="r", t_s=0.0, path=M.CirclePath(center_m=(0.01, 0.02), radius_m=0.05, period_s=8.0,
+                                                         phase_rad=0.5, clockwise=True, ramp_s=0.0))
+    at = refs.compile_reference(decode(encode(circle), M.Reference))
+    assert at(2.0).p_d_m == pytest.approx([0.01 + 0.05 * math.cos(0.5 + math.pi / 2),
+                                           0.02 + 0.05 * math.sin(0.5 + math.pi / 2)])  # a quarter turn
 
 
 def test_numpy_helpers():
