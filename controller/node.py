@@ -55,6 +55,7 @@ from .supervisor import (
     on_pilot,
     reinitialised,
 )
+from .transforms import orientation_error
 
 #: The default age limit of the last Pilot message for a controller armed under a lease, s.
 DEFAULT_PILOT_TIMEOUT_S = 1.0
@@ -78,7 +79,6 @@ def _check_pilot_timeout(value: float, what: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"{what}: must be a finite number of seconds > 0, got {value!r}")
     return float(value)
-from .transforms import orientation_error
 
 
 @dataclass
