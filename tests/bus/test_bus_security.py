@@ -79,13 +79,14 @@ class System:
         self.router = open_router(materialise(router_file, d, self.port, router_edit))
         self.nodes = {r: client(r, d, self.port) for r in ROLES}
         self.got: dict[tuple[str, str], list] = {}
-        for role, topic in [("controller", "ops"), ("controller", "reference"), ("plant", "command"),
+        for role, topic in [("controller", "ops"), ("controller", "reference"), ("controller", "pilot"), ("plant", "command"),
                             ("controller", "state"), ("viewer", "ops"), ("viewer", "command")]:
             self.got[role, topic] = []
             self.nodes[role].subscribe(topic, self.got[role, topic].append)
         self.nodes["controller"].queryable(
             "params", lambda req: M.ParamsReply(robot="uvms", t_s=0.0, accepted=True, params={"a.b": 1.0}))
-        self.pubs = {(r, t): self.nodes[r].publisher(t) for r in ROLES for t in ("ops", "command", "reference", "state")}
+        self.pubs = {(r, t): self.nodes[r].publisher(t) for r in ROLES
+                     for t in ("ops", "command", "reference", "state", "pilot")}
         assert self.pubs["server", "ops"].wait_matching(10.0) and self.pubs["controller", "command"].wait_matching(10.0)
 
     def put(self, role: str, topic: str, msg) -> None:
@@ -120,8 +121,11 @@ def test_only_the_server_commands_and_only_the_controller_drives(pki):
         s.put("controller", "command", command(tau=(3.0,) * 10))
         s.put("server", "reference", M.Reference(robot="uvms", t_s=1.0, path=M.LinePath()))
         s.put("plant", "state", state(step=7))
+        s.pubs["viewer", "pilot"].put(M.Pilot(robot="uvms", t_s=0.0, holder="mallory", lease="L-x", ttl_s=3.0))
+        s.pubs["server", "pilot"].put(M.Pilot(robot="uvms", t_s=0.0, holder="alice", lease="L-1", ttl_s=3.0))
         assert wait_until(lambda: s.got["controller", "ops"] and s.got["plant", "command"]
-                          and s.got["controller", "reference"] and s.got["controller", "state"], 10.0)
+                          and s.got["controller", "reference"] and s.got["controller", "state"]
+                          and s.got["controller", "pilot"], 10.0)
         # the viewer may subscribe: it hears the server's op and the controller's command
         assert wait_until(lambda: s.got["viewer", "ops"] and s.got["viewer", "command"], 10.0)
         settle()
@@ -132,33 +136,48 @@ def test_only_the_server_commands_and_only_the_controller_drives(pki):
         assert [m.tau[0] for m in s.got["plant", "command"]] == [3.0]
         assert [m.t_s for m in s.got["controller", "reference"]] == [1.0]
         assert [m.step for m in s.got["controller", "state"]] == [7]  # the plant's, not the viewer's
+        assert [m.holder for m in s.got["controller", "pilot"]] == ["alice"]  # the server's, not the viewer's
         # params: the server's query is answered, the viewer's never reaches the queryable
         reply = s.nodes["server"].query("params", M.ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=5.0)
         assert reply.accepted and reply.params == {"a.b": 1.0}
         with pytest.raises(TimeoutError):
             s.nodes["viewer"].query("params", M.ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=1.0)
-        # liveliness: each role may declare its own token only
-        watcher = s.nodes["viewer"]
-        watcher.watch_alive("*")
-        s.nodes["controller"].declare_alive("controller")
-        s.nodes["viewer"].declare_alive("controller")  # a forged token: denied at the router
-        s.nodes["plant"].declare_alive("plant")
-        assert wait_until(lambda: watcher.alive_roles() >= {"controller", "plant"}, 10.0)
-        s.nodes["controller"].close()  # the real controller goes; the forged token must not keep it "alive"
+        # liveliness: each role may declare its own token only. Tokens on one key aggregate, so a
+        # forged alive/controller let through would keep the controller "alive" after it left.
+        watcher = forge_controller_token(s)
+        s.nodes["controller"].close()  # the real controller goes
         assert wait_until(lambda: "controller" not in watcher.alive_roles(), 10.0)
     finally:
         s.close()
 
 
+def forge_controller_token(s: System) -> BusNode:
+    """The real controller's token and a viewer's forged one on alive/controller, watched by the
+    server; returns the watcher once the real one is seen (and the forged one had time to arrive)."""
+    watcher = s.nodes["server"]
+    watcher.watch_alive("*")
+    s.nodes["controller"].declare_alive("controller")
+    s.nodes["plant"].declare_alive("plant")
+    assert wait_until(lambda: watcher.alive_roles() >= {"controller", "plant"}, 10.0)
+    s.nodes["viewer"].declare_alive("controller")  # the forged one
+    settle()
+    return watcher
+
+
 def test_without_the_access_control_the_viewer_would_command(pki):
     """The control experiment: the same system with access control off delivers the viewer's op
-    and command, so the test above fails when the access-control file does not do its job."""
+    and command and lets its forged token keep a gone controller alive, so the test above fails
+    when the access-control file does not do its job."""
     s = System(pki, "router.json5", lambda t: t.replace("enabled: true,", "enabled: false,", 1))
     try:
         s.put("viewer", "ops", ops("viewer"))
         s.put("viewer", "command", command(tau=(1.0,) * 10))
         assert wait_until(lambda: s.got["controller", "ops"] and s.got["plant", "command"], 10.0)
         assert s.got["controller", "ops"][0].by == "viewer" and s.got["plant", "command"][0].tau[0] == 1.0
+        watcher = forge_controller_token(s)
+        s.nodes["controller"].close()
+        settle()
+        assert "controller" in watcher.alive_roles()  # the forged token keeps it "alive"
     finally:
         s.close()
 
