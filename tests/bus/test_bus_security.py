@@ -10,7 +10,9 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -231,3 +233,22 @@ def test_the_router_needs_its_file(tmp_path):
     f = tmp_path / "r.json5"
     f.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:0"] }, scouting: { multicast: { enabled: false } } }')
     assert router_config(f).get_json("mode") == '"router"'
+
+
+def test_the_router_runs_as_a_process_and_stops_on_sigint(pki):
+    """``python -m uvms.bus.router --zenoh-config router.json5``, as the docs start it: a client
+    connects through it, SIGINT ends it with status 0."""
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "uvms.bus.router", "--zenoh-config",
+                             str(materialise("router.json5", pki, port))], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("uvms router ") and f"tls/127.0.0.1:{port}" in line, line
+        with client("server", pki, port) as node:
+            assert node.session.info.routers_zid()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
