@@ -27,7 +27,7 @@ def bad_file(tmp_path: Path) -> Path:
 def test_scenarios_lists_each_builtin_with_its_description(capsys):
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert [line.split()[0] for line in out] == ["paper-current3x", "paper-force-sine", "paper-hertz",
+    assert [line.split()[0] for line in out] == ["paper-circle", "paper-current3x", "paper-force-sine", "paper-hertz",
                                                  "paper-nonoise", "paper-sim", "paper-soft", "paper-stiff", "tank"]
     for line in out:
         name = line.split()[0]
