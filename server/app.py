@@ -674,12 +674,15 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
         pump = asyncio.create_task(fanout.pump(client, ws.send_text))
 
         async def read() -> None:
+            last_beat = 0.0
             while True:
                 msg = await ws.receive()
                 if msg["type"] == "websocket.disconnect":
                     return
                 text = msg.get("text")
-                if text and len(text) < 512:
+                # a heartbeat every 0.5 s is the page's; more than 10/s is ignored, not processed
+                if text and len(text) < 512 and time.monotonic() - last_beat >= 0.1:
+                    last_beat = time.monotonic()
                     try:
                         m = json.loads(text)
                     except ValueError:

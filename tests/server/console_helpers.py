@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import selectors
+import queue
 import signal
 import subprocess
 import sys
@@ -247,7 +247,7 @@ class ConsoleSystem:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
-        if p.stdout:
+        if p.stdout and p.pid not in _LINES:  # else its reader thread reads it to the end
             p.stdout.close()
 
     def stop(self) -> None:
@@ -350,15 +350,27 @@ class ConsoleSystem:
         c.keep_lease()
 
 
+_LINES: dict[int, "queue.Queue[str]"] = {}
+
+
 def _readline(p: subprocess.Popen, timeout_s: float) -> str:
-    sel = selectors.DefaultSelector()
-    sel.register(p.stdout, selectors.EVENT_READ)
+    """The next stdout line of ``p`` within ``timeout_s`` ("" at the end or on timeout). A thread
+    reads the pipe into a queue: selecting on a buffered pipe misses lines already buffered
+    (two lines written at once), and a drained pipe never blocks the process."""
+    q = _LINES.get(p.pid)
+    if q is None:
+        q = _LINES[p.pid] = queue.Queue()
+
+        def pump() -> None:
+            for line in p.stdout:
+                q.put(line)
+            q.put("")
+
+        threading.Thread(target=pump, daemon=True, name=f"stdout-{p.pid}").start()
     try:
-        if not sel.select(timeout_s):
-            return ""
-        return p.stdout.readline()
-    finally:
-        sel.close()
+        return q.get(timeout=timeout_s)
+    except queue.Empty:
+        return ""
 
 
 def pid_alive(pid: int) -> bool:

@@ -96,6 +96,21 @@ def test_every_state_changing_endpoint_refuses_anonymous_callers_and_viewers(sys
                and e["why"].startswith("role") for e in refused)
 
 
+def test_the_session_cookie_is_httponly_samesite_strict_and_unguessable(system):
+    c = system.client()
+    r = c.login("viewer", system.users["viewer"][1])
+    cookie = r.headers["set-cookie"]
+    attrs = {a.strip().split("=")[0].lower() for a in cookie.split(";")}
+    assert {"httponly", "path"} <= attrs and "samesite=strict" in cookie.lower() and "secure" not in attrs
+    sid = cookie.split(";")[0].split("=", 1)[1]
+    assert len(sid) >= 40 and sid != r.json()["csrf"]
+    assert c.get("/api/session").json()["user"] == "viewer"
+    c.command("POST", "/api/logout")
+    assert c.get("/api/session").status_code == 401
+    r = system.get("/api/session", headers={"Cookie": f"uvms_session={sid}"})
+    assert r.status_code == 401  # a logged-out session id is dead, whoever replays it
+
+
 def test_a_viewer_sees_everything(system):
     v = system.login("viewer")
     for p in ("/api/status", "/api/params", "/api/reference", "/api/events", "/api/lease", "/api/description",
@@ -276,6 +291,39 @@ def test_two_operators_cannot_both_command_and_a_takeover_asks_the_holder(system
         b.stop_heartbeats()
 
 
+def test_the_pilot_stream_and_every_status_name_the_holder(system):
+    from uvms.bus.session import BusConfig, BusNode
+
+    adm = system.admin()
+    system.armed_and_tracking()  # the admin's helper holds the lease
+    got: list = []
+    node = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{system.bus_port}",), listen=("tcp/127.0.0.1:0",)))
+    try:
+        node.subscribe("pilot", got.append)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and len(got) < 5:
+            time.sleep(0.1)
+    finally:
+        node.close()
+    st = system.status()
+    assert len(got) >= 5 and all(m.holder == "admin" and m.lease == st["pilot"]["lease"] for m in got[-3:])
+    assert all(0.0 <= m.ttl_s <= LEASE_S for m in got) and [m.seq for m in got] == sorted(m.seq for m in got)
+
+    async def status_frame():
+        async with websockets.connect(system.url.replace("http", "ws") + "/ws/telemetry",
+                                      additional_headers=adm.ws_headers(), max_size=None) as ws:
+            while True:
+                import json
+
+                f = json.loads(await asyncio.wait_for(ws.recv(), 5.0))
+                if "status" in f:
+                    return f["status"]
+
+    fs = asyncio.run(status_frame())
+    assert fs["pilot"]["user"] == "admin" and fs["pilot"]["client"] == adm.client_id and fs["lease_request"] is None
+    assert adm.get("/api/lease").json()["pilot"]["lease"] == st["pilot"]["lease"]
+
+
 def test_a_silent_pilot_loses_the_lease_and_the_robot_goes_safe(system):
     adm = system.admin()
     op = system.login("op")
@@ -433,3 +481,64 @@ def test_the_first_start_creates_admin_with_a_one_time_password_that_must_be_cha
         assert s.client().login("admin", pw).status_code == 401  # the one-time password is gone
         a = [(e["what"], e["outcome"]) for e in s.audit() if e["what"] == "password change"]
         assert a == [("password change", "refused"), ("password change", "refused"), ("password change", "accepted")]
+
+
+def test_secure_cookies_and_an_allowed_origin_behind_a_tls_proxy(tmp_path):
+    """--secure-cookies marks the cookie Secure; --allowed-origin admits a reverse proxy's public
+    origin; behind a local proxy saying X-Forwarded-Proto https the own origin is https."""
+    proxy = "https://console.example.org"
+    with ConsoleSystem(tmp_path, controller=False, viser=False, record=False,
+                       extra_server_args=("--secure-cookies", "--allowed-origin", proxy)) as s:
+        r = s.client().post("/api/login", json={"username": "op", "password": s.users["op"][1]})
+        cookie = r.headers["set-cookie"]
+        assert "secure" in {a.strip().lower() for a in cookie.split(";")}
+        sid = cookie.split(";")[0].split("=", 1)[1]
+        ws = s.url.replace("http", "ws") + "/ws/telemetry"
+        assert ws_status(ws, {"Origin": proxy, "Cookie": f"uvms_session={sid}"}) == 101
+        assert ws_status(ws, {"Origin": "https://evil.example.org", "Cookie": f"uvms_session={sid}"}) == 403
+        fwd = {"Origin": f"https://127.0.0.1:{s.http_port}", "Cookie": f"uvms_session={sid}",
+               "X-Forwarded-Proto": "https"}
+        assert ws_status(ws, fwd) == 101
+        assert ws_status(ws, {**fwd, "X-Forwarded-Proto": "http"}) == 403  # http page, https origin
+        r = s.post("/api/logout", {}, headers={"Cookie": f"uvms_session={sid}", "X-CSRF-Token": r.json()["csrf"],
+                                               "Origin": "https://evil.example.org"})
+        assert r.status_code == 403 and r.json()["detail"]["code"] == "origin"
+
+
+def test_a_console_that_dies_leaves_no_robot_armed(tmp_path):
+    """The pilot stream is the console's: SIGKILL the console while its pilot holds the lease and
+    the controller is armed under it, and the controller disarms by itself, effort zero."""
+    import signal
+
+    from uvms.bus.session import BusConfig, BusNode
+
+    with ConsoleSystem(tmp_path, viser=False, record=False, lease_s=LEASE_S) as s:
+        op = s.login("op")
+        op.take_lease()
+        op.keep_lease()
+        s.armed_and_tracking(client=op)
+        r = op.command("POST", "/api/ops", {"op": "arm"})  # (re)bound to this pilot's lease
+        assert r.json()["accepted"] is True and "bound to the pilot stream" in r.json()["text"], r.text
+        got: dict[str, list] = {"telemetry": [], "command": [], "events": []}
+        node = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{s.bus_port}",), listen=("tcp/127.0.0.1:0",)))
+        try:
+            for topic in got:
+                node.subscribe(topic, got[topic].append)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and not got["telemetry"]:
+                time.sleep(0.05)
+            assert got["telemetry"] and got["telemetry"][-1].controller_state == "armed"
+            op.stop_heartbeats()
+            s.procs["server"].send_signal(signal.SIGKILL)
+            n_before = len(got["telemetry"])
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline and not (
+                    len(got["telemetry"]) > n_before and got["telemetry"][-1].controller_state == "disarmed"):
+                time.sleep(0.05)
+            assert got["telemetry"][-1].controller_state == "disarmed"
+            time.sleep(0.3)
+            assert all(not c.armed and not any(c.tau) for c in got["command"][-10:])
+            assert any(e.kind == "pilot" and e.severity == "alarm" and "no pilot heartbeat" in e.text
+                       for e in got["events"])
+        finally:
+            node.close()
