@@ -11,6 +11,11 @@ const S = {                   // everything the page knows (window.uvms, read by
   desc: null, frames: 0, samples: 0, lastT: null, lastFrameWall: 0, ws: null, wsUp: false,
   status: null, target: null, tool: null, trail: [], pathPts: [], previewPts: null,
   waypoints: [], levels: {}, plots: {}, cols: null, dirty: false, eventsSeen: 0, paused: false,
+  me: Session.me,             // who is logged in here: user, role, clientId
+  pilot: null,                // who holds control (the lease), from the frames' status
+  leaseRequest: null,         // a pending takeover request
+  holding: false,             // this page (its client id) holds control
+  heartbeats: 0,              // heartbeats sent on the telemetry websocket
 };
 window.uvms = S;
 
@@ -206,11 +211,18 @@ function announce(kind, text) {
 // the telemetry websocket
 
 function connect() {
-  const url = (location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws/telemetry?name=browser";
+  const url = (location.protocol === "https:" ? "wss://" : "ws://") + location.host +
+              `/ws/telemetry?name=${encodeURIComponent(S.me.user || "browser")}&client=${S.me.clientId}`;
   const ws = new WebSocket(url);
   S.ws = ws;
-  ws.onopen = () => { S.wsUp = true; };
-  ws.onclose = () => { S.wsUp = false; setTimeout(connect, 1000); };
+  ws.onopen = () => { S.wsUp = true; if (S.holding) heartbeat(); };
+  ws.onclose = async () => {
+    S.wsUp = false;
+    // refused (the session ended?) or lost: check the session, then try again
+    const res = await Session.load().catch(() => null);
+    if (res && res.status === 401) { toLogin(); return; }
+    setTimeout(connect, 1000);
+  };
   ws.onerror = () => ws.close();
   ws.onmessage = (ev) => {
     const fr = JSON.parse(ev.data);
@@ -240,7 +252,7 @@ function showStatus(st) {
   chip("chip-armed", st.armed);
   $("st-rate").textContent = st.loop_rate_hz.toFixed(0);
   $("st-rtf").textContent = st.real_time_factor.toFixed(2);
-  $("st-pilot").textContent = st.pilot ? st.pilot.by : "-";
+  showPilot(st.pilot || null, st.lease_request || null);
   chip("link-bus", st.links.server_bus === "up");
   chip("link-controller", st.links.controller_alive);
   chip("link-plant", st.links.plant_alive);
@@ -278,21 +290,16 @@ setInterval(() => {  // browser-server link: open socket and a frame within the 
 // ------------------------------------------------------------------------------------------
 // REST helpers
 
-async function api(method, path, body) {
-  const r = await fetch(path, { method, headers: { "content-type": "application/json" },
-                               body: body === undefined ? undefined : JSON.stringify(body) });
-  let data = null;
-  try { data = await r.json(); } catch (e) { data = null; }
-  return { ok: r.ok, status: r.status, data };
-}
+function toLogin() { location.replace("/login.html"); }
 
-function reasonsOf(res) {
-  const d = res.data && res.data.detail;
-  if (d && d.reasons) return d.reasons.join("\n");
-  if (typeof d === "string") return d;
-  if (Array.isArray(d)) return d.map((x) => `${(x.loc || []).join(".")}: ${x.msg}`).join("\n");
-  return `HTTP ${res.status}`;
+// every request goes through Session.api (web/session.js): CSRF token, client id, sequence number
+// and time on each POST/DELETE; a 401 (the session ended) goes back to the login page
+function api(method, path, body, opts) {
+  return Session.api(method, path, body, Object.assign({ onLoggedOut: toLogin }, opts || {}))
+    .catch((err) => ({ ok: false, status: 0, data: { detail: `no answer from the server (${err}); check the link chips` } }));
 }
+const reasonsOf = Session.reasonsOf;
+S.api = api;  // (the tests drive the page's own requests through it)
 
 function result(id, kind, text) {
   const el = $(id);
@@ -304,10 +311,14 @@ function result(id, kind, text) {
 // operations
 
 async function op(name) {
-  const res = await api("POST", "/api/ops", { op: name, by: "browser" });
+  if (!permit(name === "estop" ? "estop" : "pilot")) { result("ops-result", "warn", why(name === "estop" ? "estop" : "pilot")); return null; }
+  const res = await api("POST", "/api/ops", { op: name, by: S.me.user || "browser" }, { urgent: name === "estop" });
   const a = res.data || {};
-  result("ops-result", a.accepted === false ? "bad" : a.accepted ? "ok" : "warn", a.text || reasonsOf(res));
+  if (!res.ok) { result("ops-result", "bad", reasonsOf(res)); if (Session.codeOf(res) === "lease") refreshLease(); }
+  else result("ops-result", a.accepted === false ? "bad" : a.accepted ? "ok" : "warn", a.text || reasonsOf(res));
+  return res;
 }
+S.op = op;
 
 $("estop").addEventListener("click", () => op("estop"));
 $("disarm").addEventListener("click", () => op("disarm"));
@@ -327,7 +338,7 @@ $("pause").addEventListener("click", () => op(S.paused ? "resume" : "pause"));
   };
   // the hold is measured between the events' own time stamps: a busy page may handle them late
   // and may not draw every animation frame in between
-  btn.addEventListener("pointerdown", (e) => { e.preventDefault(); t0 = e.timeStamp; tick(); });
+  btn.addEventListener("pointerdown", (e) => { e.preventDefault(); if (!permit("pilot")) return; t0 = e.timeStamp; tick(); });
   btn.addEventListener("pointerup", (e) => {
     if (t0 === null) return;
     const held = e.timeStamp - t0;
@@ -344,10 +355,23 @@ $("pause").addEventListener("click", () => op(S.paused ? "resume" : "pause"));
 // trajectory and force reference
 
 $("traj-type").addEventListener("change", () => {
-  for (const k of ["waypoints", "line", "sine"]) $(`traj-${k}`).classList.toggle("hidden", $("traj-type").value !== k);
+  for (const k of ["waypoints", "line", "sine", "circle"]) $(`traj-${k}`).classList.toggle("hidden", $("traj-type").value !== k);
   const p = S.tool ? [S.tool[1], S.tool[2]] : [0, 0];
   if (!$("ln-sy").value) { $("ln-sy").value = p[0].toFixed(4); $("ln-sz").value = p[1].toFixed(4);
     $("ln-ey").value = (p[0] + 0.05).toFixed(4); $("ln-ez").value = p[1].toFixed(4); }
+  if (!$("cc-cy").value) circleCenterFromTool();
+});
+
+function circleCenterFromTool() {
+  // what the server does with from_tool: centre = tool - radius (cos phase, sin phase)
+  if (!S.tool) return;
+  const r = num("cc-r") || 0, ph = num("cc-phase") || 0;
+  $("cc-cy").value = (S.tool[1] - r * Math.cos(ph)).toFixed(4);
+  $("cc-cz").value = (S.tool[2] - r * Math.sin(ph)).toFixed(4);
+}
+for (const id of ["cc-from-tool", "cc-r", "cc-phase"]) $(id).addEventListener("input", () => {
+  if ($("cc-from-tool").checked) circleCenterFromTool();
+  applyRole();
 });
 
 const num = (id) => parseFloat($(id).value);
@@ -370,16 +394,22 @@ $("wp-clear").addEventListener("click", () => { setPoints([]); S.previewPts = nu
 function trajBody() {
   const type = $("traj-type").value;
   let path;
-  const fromTool = type === "waypoints" || (type === "line" && $("ln-from-tool").checked);
+  const fromTool = type === "waypoints" || (type === "line" && $("ln-from-tool").checked) ||
+                   (type === "circle" && $("cc-from-tool").checked);
   if (type === "waypoints") path = { type, points_m: parsePoints(), speed_mps: num("wp-speed") };
   else if (type === "line") path = { type, start_m: [num("ln-sy"), num("ln-sz")], end_m: [num("ln-ey"), num("ln-ez")], period_s: num("ln-period") };
-  else path = { type, amplitude_m: [num("sn-ay"), num("sn-az")], frequency_radps: [num("sn-wy"), num("sn-wz")] };
+  else if (type === "circle") {
+    if (fromTool) circleCenterFromTool();
+    path = { type, center_m: [num("cc-cy"), num("cc-cz")], radius_m: num("cc-r"), period_s: num("cc-period"),
+             phase_rad: num("cc-phase"), clockwise: $("cc-dir").value === "cw", ramp_s: num("cc-ramp") };
+  } else path = { type, amplitude_m: [num("sn-ay"), num("sn-az")], frequency_radps: [num("sn-wy"), num("sn-wz")] };
   const force = { type: $("f-type").value, value_N: num("f-value"), amplitude_N: num("f-amp"),
                   frequency_radps: num("f-freq"), step_N: num("f-step"), at_s: num("f-at") };
-  return { path, force, from_tool: fromTool, by: "browser" };
+  return { path, force, from_tool: fromTool, by: S.me.user || "browser" };
 }
 
 async function preview() {
+  if (!permit("preview")) { result("traj-result", "warn", why("preview")); return null; }
   const res = await api("POST", "/api/reference/preview", trajBody());
   if (!res.ok) { S.previewPts = null; result("traj-result", "bad", reasonsOf(res)); return null; }
   S.previewPts = res.data.points_m;
@@ -389,6 +419,7 @@ async function preview() {
 }
 
 async function sendTraj(body) {
+  if (!permit("pilot")) { result("traj-result", "warn", why("pilot")); return null; }
   const res = await api("POST", "/api/reference", body || trajBody());
   if (res.ok && res.data.accepted) {
     result("traj-result", "ok", res.data.text);
@@ -399,8 +430,12 @@ async function sendTraj(body) {
 }
 
 $("traj-preview").addEventListener("click", preview);
-document.querySelectorAll("[data-cam]").forEach((b) => b.addEventListener("click", () =>
-  api("POST", `/api/camera?preset=${b.dataset.cam}`)));
+document.querySelectorAll("[data-cam]").forEach((b) => b.addEventListener("click", async () => {
+  if (!permit("camera")) return;
+  const res = await api("POST", `/api/camera?preset=${b.dataset.cam}`);
+  if (!res.ok) announce("warn", `camera: ${reasonsOf(res)}`);
+}));
+S.preview = preview; S.sendTraj = sendTraj;
 $("traj-send").addEventListener("click", () => sendTraj());
 
 async function loadReference() {
@@ -421,8 +456,11 @@ document.addEventListener("keydown", (e) => {
   const d = { ArrowLeft: [-0.005, 0], ArrowRight: [0.005, 0], ArrowUp: [0, -0.005], ArrowDown: [0, 0.005] }[e.key];
   if (!d) return;
   e.preventDefault();
+  if (!permit("pilot")) { announce("warn", `jog ignored: ${why("pilot")}`); return; }
   const b = [S.target[0] + d[0], S.target[1] + d[1]];
-  sendTraj({ path: { type: "waypoints", points_m: [b], speed_mps: 0.01 }, from_tool: true, by: "browser (jog)" });
+  S.jogs = (S.jogs || 0) + 1;
+  sendTraj({ path: { type: "waypoints", points_m: [b], speed_mps: 0.01 }, from_tool: true,
+             by: `${S.me.user || "browser"} (jog)` });
 });
 
 // ------------------------------------------------------------------------------------------
@@ -475,6 +513,7 @@ function drawPanel() {
 }
 
 $("panelmap").addEventListener("click", (e) => {
+  if (!permit("preview")) { announce("warn", `waypoint picking: ${why("preview")}`); return; }
   const cv = $("panelmap"), r = cv.getBoundingClientRect();
   const px = (e.clientX - r.left) * cv.width / r.width, py = (e.clientY - r.top) * cv.height / r.height;
   const s = cv.width / (2 * VIEW.half);
@@ -494,7 +533,7 @@ function pickedIn(p) {
   if (p.points.length < S.pickedCount) S.pickedCount = 0;  // cleared in the 3D view
   const fresh = p.points.slice(S.pickedCount);
   S.pickedCount = p.points.length;
-  if (first || !fresh.length) return;
+  if (first || !fresh.length || !permit("preview")) return;
   $("traj-type").value = "waypoints"; $("traj-type").dispatchEvent(new Event("change"));
   setPoints(parsePoints().concat(fresh));
   preview();
@@ -516,10 +555,11 @@ async function loadParams() {
                    m.choices && m.choices.length ? m.choices.join(" | ") : ""].filter(Boolean).join(", ");
     tr.title = `${m.text || ""}${range ? " (" + range + ")" : ""}`;
     const shown = Array.isArray(value) ? JSON.stringify(value) : String(value);
-    tr.innerHTML = `<td>${key.replace(/^performance\./, "perf.")}</td><td><input data-key="${key}" value='${shown}'></td>` +
-                   `<td>${m.unit || ""}</td><td><button data-apply="${key}">set</button></td>`;
+    tr.innerHTML = `<td>${key.replace(/^performance\./, "perf.")}</td><td><input data-key="${key}" data-cmd="pilot" value='${shown}'></td>` +
+                   `<td>${m.unit || ""}</td><td><button data-apply="${key}" data-cmd="pilot">set</button></td>`;
     tb.appendChild(tr);
   }
+  applyRole();
 }
 
 function parseValue(text) {
@@ -531,11 +571,11 @@ function parseValue(text) {
 
 document.querySelector("#params").addEventListener("click", async (e) => {
   const key = e.target.dataset && e.target.dataset.apply;
-  if (!key) return;
+  if (!key || !permit("pilot")) return;
   const input = document.querySelector(`input[data-key="${key}"]`);
   let value;
   try { value = parseValue(input.value); } catch (err) { result("params-result", "bad", `${key}: ${err}`); return; }
-  const res = await api("POST", "/api/params", { changes: { [key]: value }, by: "browser" });
+  const res = await api("POST", "/api/params", { changes: { [key]: value }, by: S.me.user || "browser" });
   const row = input.closest("tr");
   if (res.ok) {
     row.classList.remove("refused");
@@ -546,6 +586,282 @@ document.querySelector("#params").addEventListener("click", async (e) => {
     const params = res.data && res.data.detail && res.data.detail.params;
     if (params && key in params) input.value = Array.isArray(params[key]) ? JSON.stringify(params[key]) : String(params[key]);
   }
+});
+
+
+// ------------------------------------------------------------------------------------------
+// roles and the pilot lease: which command controls this page may use, and why not
+//
+// Every command control carries data-cmd="<kind>" (index.html, and the parameter rows built
+// here); applyRole() enables exactly those this page may use now and says why on the others:
+//   estop, preview, camera   every operator and admin (no lease needed)
+//   take                     an operator or admin not holding control
+//   pilot, release, answer   the one holding control (this page's client id holds the lease)
+//   force                    an admin not holding control
+//   admin                    admins
+// Controls only for looking (log out) carry data-view. A viewer has every command control off.
+
+const COMMANDERS = ["operator", "admin"];
+
+function permit(kind) {
+  const role = S.me.role;
+  if (!COMMANDERS.includes(role)) return false;
+  switch (kind) {
+    case "estop": case "preview": case "camera": return true;
+    case "take": return !S.holding;
+    case "pilot": case "release": case "answer": return S.holding;
+    case "force": return role === "admin" && !S.holding;
+    case "admin": return role === "admin";
+    default: return false;
+  }
+}
+
+function why(kind) {
+  const role = S.me.role;
+  if (!COMMANDERS.includes(role)) return `you are logged in as a ${role || "viewer"}: viewers watch only (an admin can make you an operator)`;
+  const p = S.pilot;
+  switch (kind) {
+    case "take": return "you are in control";
+    case "force": return role !== "admin" ? "admins only" : "you are in control";
+    case "admin": return "admins only";
+    default:
+      return p ? `${p.user} is in control: ask with Take control` : "nobody is in control: Take control first";
+  }
+}
+
+function applyRole() {
+  for (const el of document.querySelectorAll("[data-cmd]")) {
+    const kind = el.dataset.cmd;
+    const ok = permit(kind);
+    // the circle's centre is computed from the tool when "start at the tool" is ticked
+    const formOff = el.hasAttribute("data-center") && $("cc-from-tool").checked;
+    el.disabled = !ok || formOff;
+    if (!el.dataset.tip) el.dataset.tip = el.title || "";
+    el.title = ok ? (formOff ? "computed from the tool's position (untick 'start at the tool' to type it)" : el.dataset.tip)
+                  : `${el.dataset.tip ? el.dataset.tip + ": " : ""}not available: ${why(kind)}`;
+    el.classList.toggle("locked", !ok);
+  }
+  const cv = $("panelmap");
+  cv.classList.toggle("locked", !permit("preview"));
+  cv.title = permit("preview") ? "click: add a waypoint" : `waypoint picking off: ${why("preview")}`;
+  $("view3d-card").classList.toggle("locked", !permit("preview"));
+  document.body.dataset.role = S.me.role || "";
+  document.body.dataset.holding = S.holding ? "yes" : "no";
+}
+S.permit = permit; S.applyRole = applyRole;
+
+function fmtPilot(p) {
+  if (!p) return "nobody";
+  return `${p.user}${p.client === S.me.clientId ? " (you)" : ""}`;
+}
+
+function showPilot(p, req) {
+  const was = S.holding;
+  S.pilot = p;
+  S.leaseRequest = req;
+  S.holding = !!(p && p.client === S.me.clientId);
+  $("st-pilot").textContent = fmtPilot(p);
+  $("chip-pilot").classList.toggle("up", S.holding);
+  $("chip-pilot").classList.toggle("warn", !p);
+  const who = $("control-who");
+  if (!p) who.textContent = "Nobody is in control.";
+  else if (S.holding) who.textContent = `You (${p.user}, ${p.role}) are in control.`;
+  else who.textContent = `${p.user} (${p.role}) is in control${p.client && p.user === S.me.user ? " from another page" : ""}.`;
+  who.className = `control-who ${S.holding ? "mine" : p ? "other" : "none"}`;
+  if (was && !S.holding) announce("warn", p ? `You are no longer in control: ${p.user} is.` : "You are no longer in control.");
+  showRequest(req);
+  applyRole();
+}
+
+function showRequest(req) {
+  // the holder is asked: "op2 asks for control: Give / Keep" (the request lapses on its own)
+  const box = $("takeover");
+  const mine = S.holding && req && req.client !== S.me.clientId;
+  box.classList.toggle("hidden", !mine);
+  if (!mine) return;
+  $("takeover-text").textContent = `${req.user} asks for control:`;
+  const left = req.expires_in_s != null ? Math.max(0, Math.round(req.expires_in_s)) : null;
+  $("takeover-left").textContent = left != null ? `(lapses in ${left} s; you keep control if you do not answer)` : "";
+}
+
+async function answerRequest(accept) {
+  const res = await api("POST", "/api/lease/answer", { accept });
+  $("takeover").classList.add("hidden");
+  if (!res.ok) { result("control-result", "bad", reasonsOf(res)); return; }
+  result("control-result", "ok", accept ? "You gave control away." : "You kept control.");
+  if (res.data && "pilot" in res.data) showPilot(res.data.pilot, null);
+}
+$("takeover-give").addEventListener("click", () => answerRequest(true));
+$("takeover-keep").addEventListener("click", () => answerRequest(false));
+
+async function leaseCall(path, okText) {
+  const res = await api("POST", path, {});
+  if (res.status === 202 || (res.data && res.data.pending)) {
+    result("control-result", "warn", `${res.data.text || "asked the pilot"}: waiting for the answer (it lapses after 15 s)`);
+  } else if (res.ok) {
+    const disarmed = res.data && res.data.disarmed ? ` (disarmed first: ${res.data.disarmed.text || "done"})` : "";
+    result("control-result", "ok", okText + disarmed);
+    if (res.data && res.data.pilot && res.data.pilot.client === S.me.clientId) S.grantedAt = performance.now();
+    if (res.data && "pilot" in res.data) showPilot(res.data.pilot, res.data.request || null);
+    else refreshLease();
+  } else {
+    result("control-result", "bad", reasonsOf(res));
+    refreshLease();
+  }
+  return res;
+}
+$("take-control").addEventListener("click", () => permit("take") && leaseCall("/api/lease/request", "You are in control."));
+$("release-control").addEventListener("click", () => permit("release") && leaseCall("/api/lease/release", "You released control."));
+$("force-control").addEventListener("click", () => permit("force") &&
+  leaseCall("/api/lease/force", "You took control (forced takeover, audited)."));
+S.takeControl = () => leaseCall("/api/lease/request", "You are in control.");
+
+async function refreshLease() {
+  const res = await api("GET", "/api/lease");
+  if (res.ok && res.data) showPilot(res.data.pilot || null, res.data.request || null);
+}
+
+// the holder renews its lease on the telemetry websocket every 0.5 s (over HTTP while it is down)
+S.grantedAt = -1e9;
+function heartbeat() {
+  // (a status frame produced just before a grant may arrive just after it: keep renewing a fresh
+  // grant meanwhile; the server ignores a heartbeat of a client that does not hold the lease)
+  if (!S.holding && performance.now() - S.grantedAt > 2000) return;
+  if (S.ws && S.ws.readyState === WebSocket.OPEN) {
+    S.ws.send(JSON.stringify({ type: "heartbeat", client: S.me.clientId }));
+    S.heartbeats++;
+  } else api("POST", "/api/lease/heartbeat", {});
+}
+setInterval(heartbeat, 500);
+
+// ------------------------------------------------------------------------------------------
+// who is logged in, and logging out
+
+function showMe() {
+  $("me-user").textContent = S.me.user;
+  $("me-role").textContent = S.me.role;
+  $("chip-user").title = `logged in as ${S.me.user} (${S.me.role}) on this page (client ${S.me.clientId})`;
+  $("admin").classList.toggle("hidden", S.me.role !== "admin");
+  applyRole();
+}
+
+$("logout").addEventListener("click", async () => {
+  if (S.holding) await api("POST", "/api/lease/release", {});
+  await api("POST", "/api/logout", {});
+  toLogin();
+});
+
+// ------------------------------------------------------------------------------------------
+// administration (admins): the audit log and the users
+
+const AUDIT_MAX = 300;
+S.auditLast = 0;
+S.audit = [];
+
+function auditRow(a) {
+  const tr = document.createElement("tr");
+  tr.className = `audit ${a.outcome === "accepted" ? "ok" : "bad"}`;
+  tr.dataset.id = a.id;
+  const cell = (text) => { const td = document.createElement("td"); td.textContent = text ?? ""; tr.appendChild(td); return td; };
+  cell((a.wall || "").replace("T", " ").replace(/\.\d+/, "").replace(/\+00:00|Z$/, ""));
+  cell(a.who); cell(a.role);
+  const what = cell(a.what);
+  const change = [a.before != null ? `before: ${JSON.stringify(a.before)}` : "", a.after != null ? `after: ${JSON.stringify(a.after)}` : ""].filter(Boolean).join("\n");
+  if (change) what.title = change;
+  cell(a.outcome).className = "outcome";
+  cell(a.why);
+  return tr;
+}
+
+async function loadAudit() {
+  if (S.me.role !== "admin") return;
+  const res = await api("GET", `/api/audit?after=${S.auditLast}&limit=200`);
+  if (!res.ok) { result("audit-result", "bad", reasonsOf(res)); return; }
+  const entries = (res.data.entries || []).slice().sort((a, b) => a.id - b.id);
+  const tb = document.querySelector("#audit tbody");
+  for (const a of entries) {
+    if (a.id <= S.auditLast) continue;
+    S.auditLast = a.id;
+    S.audit.push(a);
+    tb.prepend(auditRow(a));  // newest first
+  }
+  while (tb.children.length > AUDIT_MAX) tb.lastChild.remove();
+  S.audit.splice(0, Math.max(0, S.audit.length - AUDIT_MAX));
+  result("audit-result", "", `${S.audit.length} entries shown (the newest ${AUDIT_MAX} at most); the file keeps every one`);
+}
+
+async function loadUsers() {
+  if (S.me.role !== "admin") return;
+  const res = await api("GET", "/api/users");
+  if (!res.ok) { result("users-result", "bad", reasonsOf(res)); return; }
+  const list = Array.isArray(res.data) ? res.data : res.data.users || [];
+  const tb = document.querySelector("#users tbody");
+  tb.innerHTML = "";
+  for (const u of list) {
+    const name = u.name || u.user || u.username;
+    const tr = document.createElement("tr");
+    tr.dataset.user = name;
+    const opts = ["viewer", "operator", "admin"].map((r) => `<option${r === u.role ? " selected" : ""}>${r}</option>`).join("");
+    tr.innerHTML = `<td></td><td><select data-cmd="admin" data-role-of="">${opts}</select></td>` +
+                   `<td>${u.must_change ? "one-time" : "set"} <button data-cmd="admin" data-reset="" title="replace the password with a one-time password">reset</button></td>` +
+                   `<td><button data-cmd="admin" data-remove="">remove</button></td>`;
+    tr.children[0].textContent = name + (name === S.me.user ? " (you)" : "");
+    tr.querySelector("select").dataset.roleOf = name;
+    tr.querySelector("button[data-remove]").dataset.remove = name;
+    tr.querySelector("button[data-reset]").dataset.reset = name;
+    tb.appendChild(tr);
+  }
+  applyRole();
+}
+
+document.querySelector("#users").addEventListener("change", async (e) => {
+  const name = e.target.dataset && e.target.dataset.roleOf;
+  if (!name || !permit("admin")) return;
+  const role = e.target.value;
+  const res = await api("POST", `/api/users/${encodeURIComponent(name)}`, { role });
+  result("users-result", res.ok ? "ok" : "bad", res.ok ? `${name} is now ${role} (their sessions ended: they log in again)` : reasonsOf(res));
+  loadUsers(); loadAudit();
+});
+
+function showOneTime(text, pw) {
+  const el = $("users-result");
+  el.className = "result ok";
+  el.textContent = text;
+  const code = document.createElement("code");
+  code.id = "new-password"; code.textContent = pw;
+  el.appendChild(code);
+}
+
+document.querySelector("#users").addEventListener("click", async (e) => {
+  const reset = e.target.dataset && e.target.dataset.reset;
+  if (reset && permit("admin")) {
+    if (!confirm(`Replace the password of ${reset} with a one-time password? Their sessions end at once.`)) return;
+    const res = await api("POST", `/api/users/${encodeURIComponent(reset)}`, { reset_password: true });
+    if (res.ok) showOneTime(`${reset}: new one-time password (shown once; they choose their own at the next login): `, res.data.password);
+    else result("users-result", "bad", reasonsOf(res));
+    loadUsers(); loadAudit();
+    return;
+  }
+  const name = e.target.dataset && e.target.dataset.remove;
+  if (!name || !permit("admin")) return;
+  if (!confirm(`Remove the user ${name}? Their sessions end at once.`)) return;
+  const res = await api("DELETE", `/api/users/${encodeURIComponent(name)}`);
+  result("users-result", res.ok ? "ok" : "bad", res.ok ? `${name} removed` : reasonsOf(res));
+  loadUsers(); loadAudit();
+});
+
+$("user-add").addEventListener("click", async () => {
+  if (!permit("admin")) return;
+  const name = $("user-name").value.trim(), role = $("user-role").value;
+  if (!/^[a-z0-9_.-]{1,32}$/.test(name)) {
+    result("users-result", "bad", "user names: 1 to 32 of lower-case letters, digits, _ . -"); return;
+  }
+  const res = await api("POST", "/api/users", { name, role });
+  if (!res.ok) { result("users-result", "bad", reasonsOf(res)); return; }
+  showOneTime(`${name} (${role}) added. One-time password (shown once; ${name} chooses a new one at the first login): `,
+              res.data.password);
+  $("user-name").value = "";
+  loadUsers(); loadAudit();
 });
 
 // ------------------------------------------------------------------------------------------
@@ -570,6 +886,16 @@ async function loadRecordings() {
 // ------------------------------------------------------------------------------------------
 
 async function main() {
+  // logged in? (else to the login page); a one-time password is changed there first
+  let ses;
+  try { ses = await Session.load(); } catch (err) {
+    announce("bad", `No answer from the server (${err}): is the console running? Reload to try again.`); return;
+  }
+  if (ses.status === 401 || (ses.ok && ses.data.must_change_password)) { toLogin(); return; }
+  if (!ses.ok) { announce("bad", `session: ${reasonsOf(ses)}`); return; }
+  showMe();
+  showPilot(null, null);
+  refreshLease();
   const res = await api("GET", "/api/description");
   S.desc = res.data;
   $("scenario").textContent = `${S.desc.scenario} (${S.desc.preset})`;
@@ -582,6 +908,10 @@ async function main() {
   loadParams();
   loadRecordings();
   setInterval(loadRecordings, 5000);
+  if (S.me.role === "admin") {
+    loadUsers(); loadAudit();
+    setInterval(loadAudit, 2000);
+  }
   requestAnimationFrame(loop);
 }
 

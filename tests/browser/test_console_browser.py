@@ -3,6 +3,11 @@ through SwiftShader), against a real uvicorn console and real controller and pla
 a private loopback bus. Screenshots go to test-artifacts/ (set UVMS_DOCS_SCREENSHOT=1 to also
 refresh docs/console.png).
 
+Every page logs in through the login page (the known users of ``ConsoleSystem.USERS``); the
+operator ``op`` takes control on its page, and the tests command the robot through that page
+(its controls, or its own request wrapper ``window.uvms.api`` for the set-up steps), because the
+pilot lease belongs to the page's session and client id.
+
 Needs ``/usr/bin/chromium`` (Debian's ``chromium`` package; Playwright's own browser downloads are
 not used); skipped with that reason without it.
 """
@@ -10,6 +15,7 @@ not used); skipped with that reason without it.
 from __future__ import annotations
 
 import io
+import math
 import os
 import shutil
 import sys
@@ -27,6 +33,9 @@ CHROMIUM = os.environ.get("UVMS_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-background-networking", "--disable-component-update", "--no-first-run", "--disable-sync"]
 ARTIFACTS = ROOT / "test-artifacts"
+#: the pilot lease (--lease-s): longer than the default 3 s because this shared 2-core machine,
+#: with a browser drawing WebGL in software, starves the console server (nice 10) for seconds
+LEASE_S = 6.0
 
 # Outside CI a machine without chromium skips these; in CI (CI=true) a missing browser must fail.
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
@@ -35,7 +44,8 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.g
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    s = ConsoleSystem(tmp_path_factory.mktemp("browser"), scenario="tank", viser=True, record=True)
+    s = ConsoleSystem(tmp_path_factory.mktemp("browser"), scenario="tank", viser=True, record=True,
+                      lease_s=LEASE_S)
     s.start()
     try:
         yield s
@@ -47,23 +57,67 @@ def system(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(system, tmp_path_factory):
+def browser():
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, args=ARGS,
-            headless=True, viewport={"width": 1600, "height": 1000})
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(30_000)
-            pg.errors = []
-            pg.on("pageerror", lambda e: pg.errors.append(str(e)))
-            pg.goto(system.url + "/")
-            yield pg
+            yield b
         finally:
-            ctx.close()
+            b.close()
+
+
+#: pages opened by the tests (one browser context each: its own cookies, its own session)
+PAGES: dict[str, object] = {}
+
+
+def open_page(browser, system, name: str, *, with_3d: bool = False, password: str | None = None,
+              height: int = 1000):
+    """A new browser context logged in as ``name`` through the login page, on the console.
+    Without ``with_3d`` the 3D view's requests are refused (the pages besides the operator's do not
+    need it, and software WebGL is the shared CPU's largest cost)."""
+    ctx = browser.new_context(viewport={"width": 1600, "height": height})
+    if not with_3d:
+        ctx.route("**/viser/**", lambda route: route.abort())
+    pg = ctx.new_page()
+    pg.set_default_timeout(30_000)
+    pg.errors = []
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    login(pg, system, name, password)
+    return pg
+
+
+def login(pg, system, name: str, password: str | None = None) -> None:
+    pg.goto(system.url + "/login.html")
+    pg.fill("#login-user", name)
+    pg.fill("#login-pass", password if password is not None else system.users[name][1])
+    pg.click("#login-submit")
+    pg.wait_for_url(lambda u: u.rstrip("/") == system.url, timeout=30_000)
+    wait_js(pg, f"window.uvms && window.uvms.me.user === {name!r} && window.uvms.cols !== null"
+                " && document.querySelector('#me-user').textContent === " + repr(name), 30, f"{name} on the console")
+
+
+def take_control(pg) -> None:
+    pg.click("#take-control")
+    try:
+        wait_js(pg, "window.uvms.holding", 10, "control granted")
+    except AssertionError:
+        raise AssertionError(f"control not granted: {pg.locator('#control-result').inner_text()!r}, "
+                             f"in control: {pg.locator('#st-pilot').inner_text()!r}") from None
+
+
+@pytest.fixture(scope="module")
+def page(system, browser):
+    """The operator op's page, logged in through the login page, in control; its 3D view is on only
+    for the tests that look at it (view_3d)."""
+    pg = open_page(browser, system, "op", with_3d=True)
+    view_3d(pg, False)
+    take_control(pg)
+    PAGES["op"] = pg
+    yield pg
+    PAGES.clear()
 
 
 def js(page, expr: str):
@@ -86,11 +140,32 @@ def shot(page, name: str, **kw) -> Path:
     return p
 
 
-def settle(system, page, timeout_s: float = 40.0) -> None:
-    """Armed and tracking with small position errors (a latched breach is reset and re-armed)."""
+def page_op(page, name: str) -> int:
+    """An op sent through the page's own wrapper (its session, client id, lease); the HTTP status."""
+    return js(page, f"window.uvms.api('POST', '/api/ops', {{op: {name!r}, by: window.uvms.me.user}}).then(r => r.status)")
+
+
+def page_reference(page, body: dict) -> dict:
+    import json
+
+    return js(page, f"window.uvms.api('POST', '/api/reference', {json.dumps(body)})"
+                    ".then(r => ({status: r.status, data: r.data}))")
+
+
+def settle(system, page, timeout_s: float = 60.0) -> None:
+    """Armed and tracking with small position errors (a latched breach is reset and re-armed),
+    commanded from the page that holds control (taken again if a starved machine let it lapse: the
+    tests of the lease are elsewhere)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        system.armed_and_tracking()
+        if not js(page, "window.uvms.holding"):
+            take_control(page)
+        st = system.status()
+        if st["controller_state"] != "armed" or st["breach"]:
+            page_op(page, "reset")
+            page_op(page, "arm")
+            time.sleep(0.5)
+            continue
         ok = js(page, """(() => { const c = window.uvms.cols; const n = c && c.t.length;
             if (!n || !window.uvms.status || window.uvms.status.controller_state !== 'armed') return false;
             const k = n - 1; const f = (i) => Math.abs(c.e[i][k]) / Math.max(c.hi[i][k], -c.lo[i][k]);
@@ -98,7 +173,51 @@ def settle(system, page, timeout_s: float = 40.0) -> None:
         if ok:
             return
         time.sleep(0.5)
-    raise AssertionError("the controller did not settle")
+    raise AssertionError(f"the controller did not settle: {system.status()}")
+
+
+def hold_here(system, page) -> list[float]:
+    """Hold the target where the tool is (the scenario's sine keeps it moving) and settle there."""
+    for _ in range(5):  # the armed controller refuses a start outside its envelope: a loaded
+        settle(system, page)  # machine may hand the server a stale tool position; try again
+        tool = js(page, "window.uvms.tool")
+        r = page_reference(page, {"path": {"type": "waypoints", "points_m": [[round(tool[1], 4), round(tool[2], 4)]],
+                                           "speed_mps": 0.02}, "from_tool": True, "by": "op"})
+        if r["status"] == 200 and r["data"]["accepted"]:
+            break
+        time.sleep(1.0)
+    assert r["status"] == 200 and r["data"]["accepted"], r
+    time.sleep(2.0)
+    settle(system, page)
+    return js(page, "window.uvms.target")
+
+
+# ------------------------------------------------------------------------------------------------
+# logging in
+
+
+def test_a_wrong_password_shows_the_error_and_stays_out(system, browser):
+    ctx = browser.new_context(viewport={"width": 1000, "height": 800})
+    try:
+        pg = ctx.new_page()
+        pg.goto(system.url + "/")  # not logged in: the console sends us to the login page
+        pg.wait_for_url("**/login.html", timeout=30_000)
+        pg.fill("#login-user", "op")
+        pg.fill("#login-pass", "not-the-password")
+        pg.click("#login-submit")
+        wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", 15, "the error")
+        text = pg.locator("#login-result").inner_text()
+        assert "try again" in text.lower(), text
+        assert pg.url.endswith("/login.html")
+        assert pg.evaluate("() => fetch('/api/session').then(r => r.status)") == 401
+        assert pg.evaluate("() => fetch('/api/status').then(r => r.status)") == 401
+        shot(pg, "login-refused.png")
+    finally:
+        ctx.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# the operator's console
 
 
 def test_the_console_loads_with_every_link_up(system, page):
@@ -108,23 +227,24 @@ def test_the_console_loads_with_every_link_up(system, page):
         wait_js(page, f"document.querySelector('{chip}').classList.contains('up')", what=chip)
     wait_js(page, "document.querySelector('#st-state').textContent !== '?'")
     assert page.locator("#estop").is_visible()
+    assert page.locator("#me-user").inner_text() == "op" and page.locator("#me-role").inner_text() == "operator"
+    wait_js(page, "document.querySelector('#st-pilot').textContent === 'op (you)'", 10, "op shown in control")
     assert page.locator("#params tbody tr").count() >= 20  # every live parameter, with its unit
     assert page.locator("tr[data-key='performance.position.rho_inf'] td").nth(2).inner_text() == "m"
+    # the pilot has every command control but the ones for taking control and the admin's
+    off = js(page, "[...document.querySelectorAll('[data-cmd]')].filter(e => e.disabled && !e.hasAttribute('data-center'))"
+                   ".map(e => e.dataset.cmd + ':' + (e.id || e.dataset.key))")
+    assert sorted({x.split(":")[0] for x in off}) == ["admin", "force", "take"], off
+    assert page.locator("#admin").is_hidden()
+    wait_js(page, "window.uvms.heartbeats > 4", 10, "heartbeats on the websocket")
     assert not page.errors, page.errors
 
 
 def test_the_3d_canvas_renders(system, page):
     from PIL import Image
 
-    frame = page.frame_locator("#view3d")
-    canvas = frame.locator("canvas").first
-    canvas.wait_for(state="visible", timeout=60_000)
+    view_3d(page, True)  # a few frames of the scene; viser's notice about software WebGL dismissed
     wait_js(page, "!!document.querySelector('#view3d').contentDocument.querySelector('canvas')")
-    time.sleep(3.0)  # a few frames of the scene
-    try:  # viser's notice about software WebGL: dismiss it for the picture
-        frame.locator("[class*=Notification] [class*=CloseButton]").first.click(timeout=3000)
-    except Exception:
-        pass
     png = page.locator("#view3d").screenshot(timeout=90_000)
     (ARTIFACTS / "view3d.png").write_bytes(png)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
@@ -135,6 +255,53 @@ def test_the_3d_canvas_renders(system, page):
                     " const c = cs.sort((a, b) => b.width * b.height - a.width * a.height)[0];"
                     " return [c.width, c.height]; })()")
     assert size[0] > 200 and size[1] > 200
+
+
+def test_a_click_on_the_panel_in_the_3d_view_adds_a_waypoint(system, page):
+    """A click on the panel in viser's canvas: the scene's click handler intersects the ray with
+    the panel plane, the pick arrives with the frames, the page adds it as a waypoint and previews.
+    The camera faces the panel (the preset) so that screen right is +y and screen down is +z."""
+    if js(page, "!document.querySelector('#view3d').src.includes('/viser/')"):
+        view_3d(page, True)
+    page.click("#wp-clear")
+    page.click("[data-cam=panel]")
+    time.sleep(2.0)  # the camera's move reaches the browser with the next scene updates
+    n0 = js(page, "window.uvms.waypoints.length")
+    seq0 = js(page, "window.uvms.pickedSeq")
+    picks = []
+    for dx, dy in ((0, 0), (40, 0), (0, -40)):  # the centre, right of it, above it
+        box = page.locator("#view3d").bounding_box()
+        page.mouse.click(box["x"] + box["width"] / 2 + dx, box["y"] + box["height"] / 2 + dy)
+        wait_js(page, f"window.uvms.waypoints.length === {n0 + len(picks) + 1}", 20, "the picked waypoint on the page")
+        picks.append(js(page, "window.uvms.waypoints[window.uvms.waypoints.length - 1]"))
+    assert js(page, "window.uvms.pickedSeq") >= seq0 + 3
+    (y0, z0), (y1, z1), (y2, z2) = picks
+    for y, z in picks:  # on the panel (1 m x 1 m about the origin)
+        assert abs(y) <= 0.5 and abs(z) <= 0.5, picks
+    # facing the panel, screen right is +y and screen up is -z (40 px: some 0.2 m at 1.6 m)
+    assert y1 - y0 > 0.08 and abs(z1 - z0) < 0.03, picks
+    assert z0 - z2 > 0.08 and abs(y2 - y0) < 0.03, picks
+    assert np.allclose(js(page, "window.uvms.waypoints"), picks, atol=1e-4)
+    wait_js(page, "document.querySelector('#traj-result').textContent.includes('preview')", 10, "the preview")
+    assert js(page, "window.uvms.previewPts.length") > 10
+    page.click("#wp-clear")
+    page.click("[data-cam=side]")
+    view_3d(page, False)
+
+
+def view_3d(page, on: bool) -> None:
+    """The 3D view on (for a picture) or off: software WebGL takes the shared CPU from the console
+    server, whose lease and frames the other tests watch."""
+    if not on:
+        page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
+        return
+    page.evaluate("() => { document.querySelector('#view3d').src = '/viser/'; }")
+    page.frame_locator("#view3d").locator("canvas").first.wait_for(state="visible", timeout=60_000)
+    time.sleep(3.0)
+    try:
+        page.frame_locator("#view3d").locator("[class*=Notification] [class*=CloseButton]").first.click(timeout=3000)
+    except Exception:
+        pass
 
 
 def test_the_force_plot_updates(system, page):
@@ -149,14 +316,7 @@ def test_the_force_plot_updates(system, page):
 
 
 def test_a_new_trajectory_moves_the_target_then_the_tool(system, page):
-    settle(system, page)
-    # hold the target where the tool is (the scenario's sine keeps it moving), then settle there
-    r = system.post("/api/reference", {"path": {"type": "waypoints", "points_m": [
-        [round(js(page, "window.uvms.tool[1]"), 4), round(js(page, "window.uvms.tool[2]"), 4)]],
-        "speed_mps": 0.02}, "from_tool": True, "by": "test"})
-    assert r.status_code == 200 and r.json()["accepted"], r.text
-    time.sleep(2.0)
-    settle(system, page)
+    hold_here(system, page)
     tool = js(page, "window.uvms.tool")
     start = [round(tool[1], 4), round(tool[2], 4)]
     goal = [round(start[0] + 0.03, 4), start[1]]
@@ -178,23 +338,87 @@ def test_a_new_trajectory_moves_the_target_then_the_tool(system, page):
     wait_js(page, f"window.uvms.tool[1] - ({tool[1]}) > 0.015", 20, "tool following")
     # the whole page in the viewport (plots off screen are not redrawn), for the picture
     page.set_viewport_size({"width": 1600, "height": 1620})
-    try:
-        page.frame_locator("#view3d").locator("[class*=Notification] [class*=CloseButton]").first.click(timeout=2000)
-    except Exception:
-        pass
-    time.sleep(1.5)
+    view_3d(page, True)
     assert js(page, "document.documentElement.scrollWidth") <= 1600  # no horizontal overflow
     p = shot(page, "console.png")
+    view_3d(page, False)
     page.set_viewport_size({"width": 1600, "height": 1000})
     if os.environ.get("UVMS_DOCS_SCREENSHOT") == "1":
         shutil.copy(p, ROOT / "docs" / "console.png")
 
 
+def test_arrow_keys_jog_the_target(system, page):
+    t0 = hold_here(system, page)
+    page.click(".brand")  # focus on the page, not in a field (arrow keys in a field edit it)
+    page.keyboard.press("ArrowRight")
+    wait_js(page, f"Math.abs(window.uvms.target[0] - ({t0[0] + 0.005})) < 5e-4"
+                  f" && Math.abs(window.uvms.target[1] - ({t0[1]})) < 5e-4", 15, "target 5 mm to +y")
+    page.keyboard.press("ArrowDown")
+    wait_js(page, f"Math.abs(window.uvms.target[1] - ({t0[1] + 0.005})) < 5e-4"
+                  f" && Math.abs(window.uvms.target[0] - ({t0[0] + 0.005})) < 5e-4", 15, "then 5 mm to +z")
+    wait_js(page, f"window.uvms.tool[1] - ({t0[0]}) > 0.003 && window.uvms.tool[2] - ({t0[1]}) > 0.003", 20,
+            "the tool follows the jogged target")
+    # in a field the arrow keys are the field's own
+    page.click("#wp-speed")
+    t1 = js(page, "window.uvms.target")
+    jogs = js(page, "window.uvms.jogs")
+    page.keyboard.press("ArrowUp")
+    assert js(page, "window.uvms.jogs") == jogs
+    assert js(page, "window.uvms.target") == pytest.approx(t1, abs=1e-4)
+    page.click(".brand")
+
+
+def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page):
+    hold_here(system, page)
+    tool = js(page, "window.uvms.tool")
+    r, period = 0.02, 12.0
+    page.select_option("#traj-type", "circle")
+    assert page.locator("#cc-from-tool").is_checked()
+    page.fill("#cc-r", str(r))
+    page.fill("#cc-period", str(period))
+    page.fill("#cc-phase", "0")
+    page.select_option("#cc-dir", "ccw")
+    page.fill("#cc-ramp", "1")
+    assert page.locator("#cc-cy").is_disabled()  # computed from the tool
+    page.click("#traj-preview")
+    wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", 10, "preview")
+    assert "ok" in page.locator("#traj-result").get_attribute("class"), page.locator("#traj-result").inner_text()
+    prev = np.asarray(js(page, "window.uvms.previewPts"))
+    centre = np.array([tool[1] - r, tool[2]])  # phase 0: the tool is at +y from the centre
+    assert prev[0] == pytest.approx(tool[1:], abs=0.005)
+    assert np.allclose(np.linalg.norm(prev - prev[0] + [r, 0], axis=1), r, atol=1e-6)  # a circle of radius r
+    assert np.ptp(prev[:, 1]) == pytest.approx(2 * r, abs=1e-3)  # a whole revolution
+    shot(page, "circle-preview.png")
+    page.click("#traj-send")
+    try:
+        wait_js(page, "document.querySelector('#traj-result').textContent.includes('new reference')", 10)
+    except AssertionError:
+        raise AssertionError(f"not accepted: {page.locator('#traj-result').inner_text()}") from None
+    ref = system.admin().get("/api/reference").json()["reference"]["path"]
+    assert ref["type"] == "circle" and ref["radius_m"] == pytest.approx(r) and ref["clockwise"] is False
+    c = np.asarray(ref["center_m"])
+    assert c == pytest.approx(centre, abs=0.005)
+    # the target goes round the centre at the radius, counter-clockwise (theta decreasing) ...
+    angles = []
+    deadline = time.monotonic() + 40
+    while time.monotonic() < deadline and (not angles or angles[0] - angles[-1] < math.pi / 2):
+        tg = np.asarray(js(page, "window.uvms.target"))
+        assert np.linalg.norm(tg - c) == pytest.approx(r, abs=1e-3)
+        a = math.atan2(tg[1] - c[1], tg[0] - c[0])
+        if angles:  # unwrap
+            a += 2 * math.pi * round((angles[-1] - a) / (2 * math.pi))
+            assert a <= angles[-1] + 1e-6, "the target went backwards"
+        angles.append(a)
+        time.sleep(0.2)
+    assert angles[0] - angles[-1] >= math.pi / 2, f"the target swept {angles[0] - angles[-1]:.2f} rad only"
+    # ... and the tool follows it, a quarter turn from where it started
+    tl = np.asarray(js(page, "window.uvms.tool"))[1:]
+    assert np.linalg.norm(tl - c) == pytest.approx(r, abs=0.006) and tl[1] < c[1] - 0.005, (tl, c)
+
+
 def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(system, page):
-    # the 3D view has been checked and pictured: spare the shared CPU its software WebGL from here
-    page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
-    settle(system, page)
-    before = system.get("/api/params").json()["params"]
+    hold_here(system, page)
+    before = system.admin().get("/api/params").json()["params"]
     key = "performance.position.rho_inf"
     box = page.locator(f"input[data-key='{key}']")
     box.fill("1e-7")
@@ -204,7 +428,7 @@ def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(
     assert "nothing changed" in text and ("envelope y" in text or "envelope z" in text), text
     assert "bad" in page.locator("#params-result").get_attribute("class")
     assert box.input_value() == str(before[key]).rstrip("0").rstrip(".") or float(box.input_value()) == before[key]
-    assert system.get("/api/params").json()["params"] == before
+    assert system.admin().get("/api/params").json()["params"] == before
     page.locator("#params-result").scroll_into_view_if_needed()
     shot(page, "parameter-refused.png")
 
@@ -226,25 +450,25 @@ def ops_result(page, needle: str, timeout_s: float = 15.0) -> str:
     return page.locator("#ops-result").inner_text()
 
 
+def arms_by(system, user: str) -> list[dict]:
+    return [a for a in system.audit() if a.get("what", "").split(" ")[0] in ("arm", "op") and "arm" in a.get("what", "")
+            and "disarm" not in a.get("what", "") and a.get("who") == user]
+
+
 def test_arming_needs_a_hold(system, page):
     """A click sends nothing; a 1.5 s hold sends the arm op, and the controller's verdict is shown
     (accepted, or refused with its reason: arming is the supervisor's decision, not the page's)."""
     page.click("#disarm")
     system.wait(lambda s: s["controller_state"] in ("disarmed", "estop"), 10.0)
-    n_before = len([e for e in system.get("/api/events?limit=500").json() if "arm by browser" in e["text"]
-                    and not e["text"].startswith("disarm")])
+    n_before = len(arms_by(system, "op"))
     page.click("#arm")  # a click is not a hold
     ops_result(page, "1.5 s hold")
     time.sleep(1.0)
-    arms = [e for e in system.get("/api/events?limit=500").json() if "arm by browser" in e["text"]
-            and not e["text"].startswith("disarm")]
-    assert len(arms) == n_before and system.status()["controller_state"] != "armed"
+    assert len(arms_by(system, "op")) == n_before and system.status()["controller_state"] != "armed"
     hold(page, "#arm", 2.5)
-    text = ops_result(page, "arm by browser:")
+    text = ops_result(page, "arm by op")
     assert "accepted" in text or "refused (" in text, text
-    arms = [e for e in system.get("/api/events?limit=500").json() if e["kind"] == "audit"
-            and e["text"].startswith("arm by browser:")]
-    assert arms, "the hold did not reach the controller"
+    assert len(arms_by(system, "op")) > n_before, "the hold did not reach the server"
 
 
 def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
@@ -262,4 +486,168 @@ def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
     page.click("#reset")
     wait_js(page, "!document.querySelector('#estop').textContent.includes('LATCHED')", 10, "unlatched")
     assert system.status()["controller_state"] == "disarmed"
+    assert not page.errors, page.errors
+
+
+# ------------------------------------------------------------------------------------------------
+# roles and the pilot lease
+
+
+def test_a_viewer_finds_every_command_control_disabled_while_plots_update(system, browser, page):
+    pg = open_page(browser, system, "viewer")
+    PAGES["viewer"] = pg
+    assert pg.locator("#me-role").inner_text() == "viewer"
+    wait_js(pg, "document.querySelectorAll('#params tbody tr').length >= 20", 20, "the parameter rows")
+    # every control of the page is a command control (data-cmd) or one only for looking (data-view):
+    # a new control without either fails here
+    unmarked = js(pg, "[...document.querySelectorAll('button, input, select, textarea')]"
+                      ".filter(e => !e.hasAttribute('data-cmd') && !e.hasAttribute('data-view'))"
+                      ".map(e => e.outerHTML.slice(0, 100))")
+    assert not unmarked, unmarked
+    controls = js(pg, "[...document.querySelectorAll('[data-cmd]')].map(e => ({what: e.dataset.cmd + ' ' +"
+                      " (e.id || e.dataset.key || e.dataset.cam || e.dataset.apply || e.tagName), disabled: e.disabled,"
+                      " title: e.title}))")
+    assert len(controls) > 60, len(controls)  # the page's, the parameters', the admin panel's
+    enabled = [c["what"] for c in controls if not c["disabled"]]
+    assert not enabled, f"enabled for a viewer: {enabled}"
+    unexplained = [c["what"] for c in controls if "viewer" not in c["title"]]
+    assert not unexplained, f"no tooltip saying why: {unexplained}"
+    assert pg.locator("#admin").is_hidden()
+    # nothing is sent whatever the viewer does: e-stop, a hold on arm, arrow keys, clicks on the map
+    sent = []
+    pg.on("request", lambda r: sent.append(f"{r.method} {r.url}") if r.method not in ("GET", "HEAD") else None)
+    for sel in ("#estop", "#take-control", "#traj-send"):
+        b = pg.locator(sel).bounding_box()
+        pg.mouse.click(b["x"] + b["width"] / 2, b["y"] + b["height"] / 2)
+    hold(pg, "#arm", 2.0)
+    pg.click(".brand")
+    for key in ("ArrowRight", "ArrowDown"):
+        pg.keyboard.press(key)
+    b = pg.locator("#panelmap").bounding_box()
+    pg.mouse.click(b["x"] + b["width"] / 3, b["y"] + b["height"] / 3)
+    assert js(pg, "window.uvms.waypoints.length") == 0
+    assert js(pg, "window.uvms.jogs || 0") == 0
+    # ... while the plots update and the pilot is shown
+    n0 = int(pg.locator("#plot-force").get_attribute("data-n") or 0)
+    wait_js(pg, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", 40, "the viewer's force plot grows")
+    wait_js(pg, "document.querySelector('#st-pilot').textContent === 'op'", 10, "op shown in control")
+    assert not sent, sent
+    assert system.status()["controller_state"] != "estop"
+    shot(pg, "viewer.png")
+    assert not pg.errors, pg.errors
+
+
+def test_the_admin_panel_shows_the_audit_log_and_manages_users(system, browser, page):
+    assert system.client().login("op2", "not-op2s-password").status_code == 401  # a refusal to see
+    adm = open_page(browser, system, "admin", height=1700)
+    try:
+        assert adm.locator("#admin").is_visible()
+        # the audit log, newest first, outcome coloured: the refused login is there, in red
+        wait_js(adm, "document.querySelectorAll('#audit tbody tr').length > 3", 15, "audit rows")
+        ids = js(adm, "[...document.querySelectorAll('#audit tbody tr')].map(r => +r.dataset.id)")
+        assert ids == sorted(ids, reverse=True)
+        refused = adm.locator("#audit tbody tr.bad")
+        assert refused.count() >= 1
+        assert "refused" in refused.first.locator(".outcome").inner_text()
+        assert adm.locator("#audit tbody tr.ok").count() >= 1
+        # add a user: the one-time password is shown once
+        wait_js(adm, "document.querySelectorAll('#users tbody tr').length >= 4", 10, "the users")
+        adm.fill("#user-name", "newop")
+        adm.select_option("#user-role", "operator")
+        adm.click("#user-add")
+        adm.locator("#new-password").wait_for(state="visible", timeout=10_000)
+        one_time = adm.locator("#new-password").inner_text().strip()
+        assert len(one_time) >= 10
+        wait_js(adm, "!!document.querySelector('#users tr[data-user=newop]')", 10, "newop listed")
+        shot(adm, "admin.png", full_page=True)
+        # newop logs in with it and must choose a new password first
+        ctx = browser.new_context()
+        try:
+            pg = ctx.new_page()
+            pg.goto(system.url + "/login.html")
+            pg.fill("#login-user", "newop")
+            pg.fill("#login-pass", one_time)
+            pg.click("#login-submit")
+            pg.locator("#change-form").wait_for(state="visible", timeout=10_000)
+            pg.fill("#change-new", "newop-own-pass-1")
+            pg.fill("#change-new2", "newop-own-pass-2")
+            pg.click("#change-submit")
+            assert "differ" in pg.locator("#change-result").inner_text()
+            pg.fill("#change-new2", "newop-own-pass-1")
+            pg.click("#change-submit")
+            pg.wait_for_url(lambda u: u.rstrip("/") == system.url, timeout=20_000)
+            wait_js(pg, "window.uvms && window.uvms.me.role === 'operator'", 20, "newop on the console")
+        finally:
+            ctx.close()
+        assert system.client().login("newop", "newop-own-pass-1").status_code == 200
+        # change the role, then remove the user
+        adm.select_option("#users tr[data-user=newop] select", "viewer")
+        wait_js(adm, "document.querySelector('#users-result').textContent.includes('newop is now viewer')", 10)
+        assert {u.get("name", u.get("user")): u["role"] for u in system.admin().get("/api/users").json()["users"]
+                }["newop"] == "viewer"
+        adm.once("dialog", lambda d: d.accept())
+        adm.click("#users tr[data-user=newop] button[data-remove]")
+        wait_js(adm, "!document.querySelector('#users tr[data-user=newop]')", 10, "newop removed")
+        assert system.client().login("newop", "newop-own-pass-1").status_code == 401
+        assert not adm.errors, adm.errors
+    finally:
+        adm.context.close()
+
+
+def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, page):
+    op2 = open_page(browser, system, "op2")
+    PAGES["op2"] = op2
+    wait_js(op2, "document.querySelector('#st-pilot').textContent === 'op'", 10, "op shown in control on op2's page")
+    # an operator without control: e-stop, preview, camera and Take control only
+    enabled = set(js(op2, "[...document.querySelectorAll('[data-cmd]')].filter(e => !e.disabled).map(e => e.dataset.cmd)"))
+    assert enabled == {"estop", "preview", "camera", "take"}, enabled
+    assert "op is in control" in op2.locator("#arm").get_attribute("title")
+    op2.click("#take-control")
+    wait_js(op2, "document.querySelector('#control-result').textContent.includes('waiting for the answer')", 10,
+            "op2 told it asked")
+    page.locator("#takeover").wait_for(state="visible", timeout=10_000)
+    assert "op2 asks for control" in page.locator("#takeover").inner_text()
+    assert not js(op2, "window.uvms.holding")
+    shot(page, "takeover-request.png")
+    page.click("#takeover-give")
+    for pg, shown in ((page, "op2"), (op2, "op2 (you)")):
+        wait_js(pg, f"document.querySelector('#st-pilot').textContent === {shown!r}", 10, f"op2 in control ({shown})")
+    assert js(op2, "window.uvms.holding") and not js(page, "window.uvms.holding")
+    assert page.locator("#arm").is_disabled() and page.locator("#take-control").is_enabled()
+    assert op2.locator("#arm").is_enabled() and op2.locator("#release-control").is_enabled()
+    viewer = PAGES.get("viewer")
+    if viewer is not None:
+        wait_js(viewer, "document.querySelector('#st-pilot').textContent === 'op2'", 10, "the viewer shows op2")
+
+
+def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system, browser, page):
+    op2 = PAGES.get("op2")
+    if op2 is None:  # run on its own: op2 takes control from op
+        op2 = open_page(browser, system, "op2")
+        op2.click("#take-control")
+        page.locator("#takeover").wait_for(state="visible", timeout=10_000)
+        page.click("#takeover-give")
+        wait_js(op2, "window.uvms.holding", 10, "op2 in control")
+    # op2 arms from its page (an arm under a lease: the controller binds it to the pilot stream)
+    deadline = time.monotonic() + 40
+    while system.status()["controller_state"] != "armed" and time.monotonic() < deadline:
+        page_op(op2, "reset")
+        hold(op2, "#arm", 2.0)
+        ops_result(op2, "arm by op2")
+        time.sleep(0.5)
+    assert system.status()["controller_state"] == "armed"
+    watchers = [page] + ([PAGES["viewer"]] if "viewer" in PAGES else [])
+    for pg in watchers:
+        wait_js(pg, "document.querySelector('#st-armed').textContent === 'yes'", 10, "armed shown")
+    op2.context.close()  # the pilot's browser goes away: no more heartbeats
+    PAGES.pop("op2", None)
+    for pg in watchers:
+        wait_js(pg, "document.querySelector('#st-pilot').textContent === 'nobody'", 3 * LEASE_S + 10,
+                "nobody in control after the lease")
+        wait_js(pg, "document.querySelector('#st-armed').textContent === 'no'", 10, "disarmed shown")
+        assert "Nobody is in control" in pg.locator("#control-who").inner_text()
+    st = system.status()
+    assert st["pilot"] is None and not st["armed"] and st["controller_state"] != "armed"
+    assert page.locator("#take-control").is_enabled() and page.locator("#arm").is_disabled()
+    shot(page, "lease-expired.png")
     assert not page.errors, page.errors
