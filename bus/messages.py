@@ -272,9 +272,10 @@ class Command(_Message, tag="command", kw_only=True):
     state_seq: Count
     #: The State.step this command answers (lockstep: the plant steps once it has step k's command).
     step: Count
-    #: What the controller is doing: "tracking" | "breach-safe" | "disarmed" | "estop".
-    #: Disarmed and estop commands carry zero tau.
-    mode: Literal["tracking", "breach-safe", "disarmed", "estop"]
+    #: What the controller is doing: "tracking" | "breach-safe" | "disarmed" | "estop" |
+    #: "approach" (the recovery move toward the panel, docs/method.md). Disarmed and estop commands
+    #: carry zero tau.
+    mode: Literal["tracking", "breach-safe", "disarmed", "estop", "approach"]
     #: Whether the controller is armed (the plant applies tau only from an armed controller).
     armed: bool
 
@@ -316,8 +317,9 @@ class Telemetry(_Message, tag="telemetry", kw_only=True):
     breach_t_s: Finite | None = None
     #: The offending value at the first breach (xi for an envelope), None if none.
     breach_value: Finite | None = None
-    #: Supervisory state: "disarmed" | "armed" | "estop" | "breach-safe".
-    controller_state: Literal["disarmed", "armed", "estop", "breach-safe"]
+    #: Supervisory state: "disarmed" | "armed" | "estop" | "breach-safe" | "approach" (moving toward
+    #: the panel to recover contact; e, xi are then against the law's start window, rho = 1).
+    controller_state: Literal["disarmed", "armed", "estop", "breach-safe", "approach"]
     #: Measured control loop rate, Hz (>= 0).
     loop_rate_hz: NonNegative
 

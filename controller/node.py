@@ -11,6 +11,15 @@ binds the armed state to it (``controller.supervisor.on_pilot``); the rule is ch
 arrives, at every state and by the watchdog thread, so a stream that stops or says nobody disarms
 the controller at once (event kind "pilot", severity "alarm"). ``pilot_timeout_s`` (default 1 s, or
 the environment variable ``UVMS_PILOT_TIMEOUT_S``) is how old the last Pilot may be.
+
+Recovery (docs/method.md, "Recovery"): an ``arm`` that finds no usable contact (the filtered force
+not strictly inside the contact window of ``controller.approach.contact_window``, or the law's
+initialisation infeasible on the force channel) starts the guarded approach
+(``controller.approach``) instead: Commands carry mode "approach" (armed) and Telemetry
+``controller_state`` "approach" while it runs; at contact the law is re-initialised at that sample
+and the controller is armed; a failed approach (a guard) disarms with an alarm. Each transition is
+an Event of kind "recovery". ``approach`` (an ``ApproachParams``; the band is always taken from
+``[performance]``) or the environment variable ``UVMS_APPROACH_SPEED_MPS`` sets the speed.
 """
 
 from __future__ import annotations
@@ -20,7 +29,7 @@ import os
 import queue
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import msgspec
@@ -40,6 +49,7 @@ from uvms.bus.messages import (
 )
 from uvms.bus.session import BusConfig, BusNode
 
+from .approach import ApproachParams, approach_init, approach_step, contact_problem
 from .config import ControllerSettings, ReferenceConfig
 from .kinematics import quat_to_rot, tool_pose
 from .law import Law
@@ -51,6 +61,7 @@ from .supervisor import (
     Supervisor,
     apply_op,
     effort_allowed,
+    on_approach_outcome,
     on_law_breach,
     on_pilot,
     reinitialised,
@@ -73,6 +84,22 @@ def pilot_timeout_from_env(environ=None) -> float:
     except ValueError:
         raise ValueError(f"{PILOT_TIMEOUT_ENV}: expected a number of seconds > 0, got {text!r}") from None
     return _check_pilot_timeout(value, PILOT_TIMEOUT_ENV)
+
+
+#: The environment variable that sets the approach speed (m/s) when the constructor is not told.
+APPROACH_SPEED_ENV = "UVMS_APPROACH_SPEED_MPS"
+
+
+def approach_from_env(environ=None) -> ApproachParams:
+    """The approach's parameters: the defaults, with ``UVMS_APPROACH_SPEED_MPS`` (m/s, > 0) as the
+    speed if set."""
+    text = (os.environ if environ is None else environ).get(APPROACH_SPEED_ENV, "").strip()
+    if not text:
+        return ApproachParams()
+    try:
+        return ApproachParams(speed_mps=float(text))
+    except ValueError as exc:
+        raise ValueError(f"{APPROACH_SPEED_ENV}: expected a speed in m/s > 0, got {text!r} ({exc})") from None
 
 
 def _check_pilot_timeout(value: float, what: str) -> float:
@@ -102,7 +129,8 @@ class ControllerNode:
 
     def __init__(self, settings: ControllerSettings, build: Callable[[ControllerSettings], Law],
                  bus: BusConfig, *, arm: bool = False, telemetry_every: int = 10,
-                 stale_after_s: float = 0.1, pilot_timeout_s: float | None = None):
+                 stale_after_s: float = 0.1, pilot_timeout_s: float | None = None,
+                 approach: ApproachParams | None = None):
         self.settings = settings
         self.build = build
         self.law = build(settings)
@@ -112,6 +140,8 @@ class ControllerNode:
         self.pilot_timeout_s = (pilot_timeout_from_env() if pilot_timeout_s is None
                                 else _check_pilot_timeout(pilot_timeout_s, "pilot_timeout_s"))
         self._pilot: PilotSeen | None = None
+        self.approach_params = approach_from_env() if approach is None else approach
+        self._ast = None  # the approach's state while approaching (controller.approach)
         self.sup = Supervisor("armed", "armed at start") if arm else Supervisor()
         self.stats = ControllerNodeStats()
         self._lock = threading.RLock()  # law, settings, reference, supervisor
@@ -204,18 +234,51 @@ class ControllerNode:
                 pass
             self._inbox.put_nowait(msg)
 
+    def _approach(self) -> ApproachParams:
+        """The approach's parameters with the design's band from ``[performance]``."""
+        perf = self.settings.performance
+        return replace(self.approach_params, force_min_N=perf.force_min_N, force_max_N=perf.force_max_N)
+
+    def _contact_problem(self) -> str | None:
+        """Why the law cannot start from the last measurement (None: it can, or nothing measured
+        yet: the freshness rule refuses then). Called with the lock held."""
+        inp = self._last_inp
+        if inp is None or self.law.mode not in ("paper", "hardened"):
+            return None
+        ref = self.ref_fn(inp.t_s)
+        f = getattr(self._cst, "f_filt_N", None) if self._cst is not None else None
+        f = inp.f_meas_N if f is None or not math.isfinite(f) else f
+        problem = contact_problem(self.law.params, self._approach(), float(f), float(ref.f_d_N))
+        if problem is not None:
+            return problem
+        trial = getattr(self.law.init(inp, ref), "breach", None)
+        if trial is not None and trial.channel == "f":
+            return f"the law's initialisation is infeasible on f (xi = {trial.value:.3g})"
+        return None
+
     def _on_ops(self, ops: Ops) -> None:
         with self._lock:
             breached = self._cst is not None and getattr(self._cst, "breach", None) is not None
             fresh = self._last_state_wall is not None and not self._stale
+            no_contact = self._contact_problem() if ops.op == "arm" and self.sup.state != "estop" else None
             d = apply_op(self.sup, ops.op, state_fresh=fresh, law_breached=bool(breached), lease=ops.lease,
-                         pilot=self._pilot, now_s=time.monotonic(), pilot_timeout_s=self.pilot_timeout_s)
+                         pilot=self._pilot, now_s=time.monotonic(), pilot_timeout_s=self.pilot_timeout_s,
+                         no_contact=no_contact)
             before = self.sup.state
             self.sup = d.supervisor
+            if self.sup.state == "approach" and before != "approach":
+                self._ast = None  # started at the next state
         lease = f" under lease {ops.lease!r}" if ops.lease else ""
         self.event("audit", "info" if d.accepted else "warning",
                    f"{ops.op} by {ops.by or '?'}{lease}: {'accepted' if d.accepted else 'refused'} "
                    f"({d.reason}); {before} -> {self.sup.state}", ops.t_s)
+        if self.sup.state == "approach" and before != "approach":
+            A = self._approach()
+            self.event("recovery", "info", f"approach started: {no_contact}; the tool moves toward the panel at "
+                       f"{A.speed_mps:g} m/s (at most {A.max_distance_m:g} m, {A.max_time_s:g} s)", ops.t_s)
+        elif before == "approach" and self.sup.state != "approach":
+            self.event("recovery", "warning", f"approach ended by {ops.op} ({ops.by or '?'}): {self.sup.state}",
+                       ops.t_s)
 
     def _on_pilot(self, msg: Pilot) -> None:
         """A Pilot message: remember it and apply the pilot rule at once (a holder "" disarms a
@@ -228,10 +291,13 @@ class ControllerNode:
     def _check_pilot(self, now_s: float, t_s: float = 0.0) -> None:
         """Apply the pilot rule (controller.supervisor.on_pilot) at ``now_s`` and say what changed."""
         with self._lock:
+            before = self.sup.state
             d = on_pilot(self.sup, self._pilot, now_s, self.pilot_timeout_s)
             self.sup = d.supervisor
         if d.text is not None:
             self.event("pilot", d.severity or "info", d.text, t_s)
+            if before == "approach" and self.sup.state != "approach":
+                self.event("recovery", "alarm", f"approach ended: {d.text}", t_s)
 
     def _on_alive(self, role: str, alive: bool) -> None:
         if role != "controller":
@@ -256,7 +322,8 @@ class ControllerNode:
             return
         fn = _shifted(compile_reference(cfg), msg.start_t_s)
         with self._lock:  # a snapshot: the checks run outside the lock (the law must not wait)
-            inp, t0, armed = self._last_inp, self._t0, effort_allowed(self.sup)
+            inp, t0 = self._last_inp, self._t0
+            armed = effort_allowed(self.sup) and self.sup.state != "approach"  # approach: re-init at contact
             P, perf = self.law.params, self.settings.performance
         reasons = []
         if inp is not None and t0 is not None and armed:
@@ -282,6 +349,11 @@ class ControllerNode:
             if req.op == "get":
                 return self._reply(True, [])
             armed = effort_allowed(self.sup)
+            if self.sup.state == "approach":
+                reply = self._reply(False, ["approaching the panel: change parameters once tracking or disarmed"])
+                self.event("audit", "warning", f"params set by {req.by or '?'}: {dict(req.changes)} refused: "
+                           "approaching the panel", req.t_s)
+                return reply
             new, reasons = apply_changes(self.settings, dict(req.changes), armed=armed)
             law = None
             if new is not None:
@@ -338,20 +410,51 @@ class ControllerNode:
                               np.array(msg.qd_joints_radps), msg.f_meas_N)
         if self.sup.lease:  # bound to the pilot stream: never send effort past its timeout
             self._check_pilot(time.monotonic(), inp.t_s)
+        recovery: list[tuple[str, str]] = []
         with self._lock:
             ref = self.ref_fn(inp.t_s)
-            if self._cst is None or self.sup.needs_reinit:
-                self._cst = self.law.init(inp, ref)
-                self._t0 = inp.t_s
-                self.sup = reinitialised(self.sup)
-            tau, tel, self._cst = self.law.step(self._cst, inp, ref)
-            if tel.new_breach:
-                self.sup = on_law_breach(self.sup, str(tel.breach_channel))
+            atel = None
+            if self.sup.state == "approach":
+                A = self._approach()
+                if self._ast is None:
+                    self._ast = approach_init(self.law.params, A, inp)
+                tau, atel, self._ast = approach_step(self.law.params, A, self._ast, inp, ref)
+                if atel.new_phase == "stopping":
+                    recovery.append(("alarm", f"approach stopped: {atel.reason}; holding, then disarming"))
+                elif atel.phase == "contact":
+                    cst = self.law.init(inp, ref)
+                    br = getattr(cst, "breach", None)
+                    if br is None:  # hand over: the law starts here, new envelopes from the current errors
+                        self._cst, self._t0 = cst, inp.t_s
+                        self.sup = reinitialised(on_approach_outcome(self.sup, "contact", atel.reason))
+                        recovery.append(("info", f"{atel.reason}: law re-initialised at t = {inp.t_s:.3f} s, "
+                                                 "tracking"))
+                        atel = None
+                    else:
+                        why = f"the law cannot start at contact (breach on {br.channel}, value {br.value:.3g})"
+                        self.sup = on_approach_outcome(self.sup, "failed", why)
+                        recovery.append(("alarm", f"approach failed: {why}: disarmed"))
+                elif atel.phase == "failed":
+                    self.sup = on_approach_outcome(self.sup, "failed", atel.reason)
+                    recovery.append(("alarm", f"approach failed: {atel.reason}: disarmed"))
+            if atel is None:
+                if self._cst is None or self.sup.needs_reinit:
+                    self._cst = self.law.init(inp, ref)
+                    self._t0 = inp.t_s
+                    self.sup = reinitialised(self.sup)
+                tau, tel, self._cst = self.law.step(self._cst, inp, ref)
+                if tel.new_breach:
+                    self.sup = on_law_breach(self.sup, str(tel.breach_channel))
+                self._last_e = np.asarray(tel.e, dtype=float)
             allowed = effort_allowed(self.sup)
             state = self.sup.state
             self._last_inp = inp
-            self._last_e = np.asarray(tel.e, dtype=float)
             P = self.law.params
+        for severity, text in recovery:
+            self.event("recovery", severity, text, inp.t_s)
+        if atel is not None:
+            self._answer_approach(msg, tau, atel, state, allowed, P)
+            return
         if tel.new_breach:
             self.event("breach", "alarm", f"breach on {tel.breach_channel} (value "
                        f"{tel.breach_value:.4g}) at t = {tel.breach_t_s:.3f} s: {P.breach_action}",
@@ -378,6 +481,27 @@ class ControllerNode:
                 loop_rate_hz=float(self._rate_hz)))
             self.stats.telemetry += 1
 
+    def _answer_approach(self, msg: State, tau, atel, state: str, allowed: bool, P) -> None:
+        """The Command (mode "approach" while approaching) and Telemetry of an approach step: its
+        errors against the reference, the law's start window (rho = 1) as the envelope."""
+        tau = np.asarray(tau, dtype=float) if allowed else np.zeros(len(tau))
+        if not np.all(np.isfinite(tau)):
+            tau = np.zeros(len(tau))
+        mode = "approach" if state == "approach" else "estop" if state == "estop" else "disarmed"
+        self.pub_cmd.put(Command(robot=self.node.robot, t_s=msg.t_s, seq=self.pub_cmd.next_seq(), tau=tup(tau),
+                                 state_seq=msg.seq, step=msg.step, mode=mode, armed=allowed))
+        self.stats.states += 1
+        self.stats.commands += 1
+        if msg.step % self.telemetry_every == 0:
+            e = np.asarray(atel.e, dtype=float)
+            n = len(atel.e_zeta)
+            self.pub_tel.put(Telemetry(
+                robot=self.node.robot, t_s=msg.t_s, seq=self.pub_tel.next_seq(), e=tup(e), rho=tup(np.ones(6)),
+                lo=tup(-np.asarray(P.M_lower)), hi=tup(np.asarray(P.M_upper)), xi=tup(e),
+                e_zeta=tup(atel.e_zeta), rho_zeta=tup(np.ones(n)), f_filt_N=float(atel.f_filt_N), breach=False,
+                controller_state=state, loop_rate_hz=float(self._rate_hz)))
+            self.stats.telemetry += 1
+
     def _watch(self) -> None:
         while not self._stop.wait(0.02):
             if self.sup.lease:
@@ -397,4 +521,5 @@ def _tupled(x):
     return x
 
 
-__all__ = ["ControllerNode", "CHANNELS", "DEFAULT_PILOT_TIMEOUT_S", "PILOT_TIMEOUT_ENV", "pilot_timeout_from_env"]
+__all__ = ["ControllerNode", "CHANNELS", "DEFAULT_PILOT_TIMEOUT_S", "PILOT_TIMEOUT_ENV", "pilot_timeout_from_env",
+           "APPROACH_SPEED_ENV", "approach_from_env"]

@@ -5,7 +5,11 @@ States:
 - ``armed``: the law's effort is sent;
 - ``breach-safe``: a normalised error reached its bound; the law's own safe behaviour
   (``PPCParams.breach_action``) is sent until a ``reset``;
-- ``estop``: zero effort, latched: only ``reset`` leaves it (to ``disarmed``), whoever sent it.
+- ``estop``: zero effort, latched: only ``reset`` leaves it (to ``disarmed``), whoever sent it;
+- ``approach``: the recovery behaviour (``controller.approach``): an ``arm`` that finds no usable
+  contact (``no_contact``: why) moves the tool to the panel instead of arming the law; contact
+  hands over to ``armed`` (:func:`on_approach_outcome`, the law re-initialised at contact), a failed
+  approach disarms. ``disarm``, ``estop`` and ``reset`` act on it as on ``armed``.
 
 Arming needs a fresh state and a law that is not latched in breach; ``reset`` re-initialises the
 law (new envelopes from the current errors) and lands in ``disarmed``. A stale state (older than
@@ -25,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal
 
-SupervisorState = Literal["disarmed", "armed", "breach-safe", "estop"]
+SupervisorState = Literal["disarmed", "armed", "breach-safe", "estop", "approach"]
 OPS = ("arm", "disarm", "estop", "reset", "pause", "resume")
 
 
@@ -73,12 +77,18 @@ class Decision:
 
 
 def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool, lease: str = "",
-             pilot: PilotSeen | None = None, now_s: float = 0.0, pilot_timeout_s: float = 1.0) -> Decision:
+             pilot: PilotSeen | None = None, now_s: float = 0.0, pilot_timeout_s: float = 1.0,
+             no_contact: str | None = None) -> Decision:
     """The supervisor after operator request ``op``; refusals say why and change nothing.
 
     ``lease``: the op's pilot lease ("" = none). An ``arm`` with a lease needs ``pilot`` (the last
     Pilot seen) to name a holder and be no older than ``pilot_timeout_s`` at ``now_s``; the armed
-    state is then bound to the pilot stream (see :func:`on_pilot`)."""
+    state is then bound to the pilot stream (see :func:`on_pilot`).
+
+    ``no_contact``: why the law cannot start from the current measurement (None: it can). An
+    ``arm`` then goes to ``approach`` (bound to the pilot stream like ``armed``), even when the law
+    latched a breach at its (re-)initialisation off the panel; a latched ``breach-safe`` still
+    needs a ``reset`` first."""
     if op not in OPS:
         return Decision(sup, False, f"unknown op {op!r}; known: {', '.join(OPS)}")
     if op == "estop":
@@ -91,7 +101,9 @@ def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool,
     if op == "arm":
         if sup.state == "armed" and not lease:
             return Decision(sup, True, "already armed")
-        if sup.state == "breach-safe" or law_breached:
+        if sup.state == "approach" and not lease:
+            return Decision(sup, True, "already approaching the panel")
+        if sup.state == "breach-safe" or (law_breached and no_contact is None):
             return Decision(sup, False, "a breach is latched: send reset first")
         if not state_fresh:
             return Decision(sup, False, "no fresh state from the plant or rig: cannot arm")
@@ -101,11 +113,21 @@ def apply_op(sup: Supervisor, op: str, *, state_fresh: bool, law_breached: bool,
                 text = problem if problem.startswith("no pilot heartbeat") else f"no pilot heartbeat: {problem}"
                 return Decision(sup, False, f"{text}: cannot arm under lease {lease!r}")
             assert pilot is not None
+            if no_contact is not None:
+                return Decision(Supervisor("approach", f"approach by pilot {pilot.holder}: {no_contact}", lease=lease,
+                                           holder=pilot.holder), True,
+                                f"no usable contact ({no_contact}): approaching the panel, bound to the pilot "
+                                f"stream (lease {lease!r} of {pilot.holder})")
             return Decision(Supervisor("armed", f"armed by pilot {pilot.holder}", lease=lease, holder=pilot.holder),
                             True, f"armed, bound to the pilot stream (lease {lease!r} of {pilot.holder})")
+        if no_contact is not None:
+            return Decision(Supervisor("approach", f"approach by operator: {no_contact}"), True,
+                            f"no usable contact ({no_contact}): approaching the panel")
         return Decision(Supervisor("armed", "armed by operator"), True, "armed")
     if op == "disarm":
-        return Decision(Supervisor("disarmed", "disarmed by operator"), True, "disarmed")
+        # leaving an approach: the law restarts its filters from the measurement (it did not run)
+        return Decision(Supervisor("disarmed", "disarmed by operator", needs_reinit=sup.state == "approach"), True,
+                        "disarmed")
     # pause / resume belong to the simulator; the controller accepts them as no-ops
     return Decision(sup, True, f"{op}: not a controller operation (ignored)")
 
@@ -138,7 +160,8 @@ def on_pilot(sup: Supervisor, seen: PilotSeen | None, now_s: float, timeout_s: f
     problem = pilot_problem(seen, now_s, timeout_s)
     if problem is not None:
         text = f"disarmed: {problem} (armed under lease {sup.lease!r} of {sup.holder or '?'})"
-        return PilotDecision(Supervisor("disarmed", f"pilot: {problem}"), "alarm", text)
+        return PilotDecision(Supervisor("disarmed", f"pilot: {problem}", needs_reinit=sup.state == "approach"),
+                             "alarm", text)
     assert seen is not None
     if seen.holder != sup.holder or seen.lease != sup.lease:
         text = (f"control handed over from {sup.holder or '?'} (lease {sup.lease!r}) to {seen.holder} "
@@ -147,9 +170,23 @@ def on_pilot(sup: Supervisor, seen: PilotSeen | None, now_s: float, timeout_s: f
     return PilotDecision(sup)
 
 
+def on_approach_outcome(sup: Supervisor, outcome: str, reason: str) -> Supervisor:
+    """The approach ended: ``"contact"`` hands over to ``armed`` (still bound to the pilot stream
+    if it was; the node re-initialises the law at that sample), ``"failed"`` disarms (the law
+    re-initialised from the next state). Anything else, or not approaching: unchanged."""
+    if sup.state != "approach":
+        return sup
+    if outcome == "contact":
+        return Supervisor("armed", f"armed at contact ({reason})", lease=sup.lease, holder=sup.holder)
+    if outcome == "failed":
+        return Supervisor("disarmed", f"approach failed: {reason}", needs_reinit=True)
+    return sup
+
+
 def effort_allowed(sup: Supervisor) -> bool:
-    """Whether the law's effort is sent (armed, or its safe behaviour after a breach)."""
-    return sup.state in ("armed", "breach-safe")
+    """Whether effort is sent: the law's (armed, or its safe behaviour after a breach) or the
+    approach's."""
+    return sup.state in ("armed", "breach-safe", "approach")
 
 
 def reinitialised(sup: Supervisor) -> Supervisor:

@@ -22,7 +22,7 @@ State is published until a joint state and a force have arrived, nor while eithe
 **Commands.** Each ``Command`` goes straight out: ``tau[:6]`` as the body wrench
 (geometry_msgs/Wrench, rig body axes) or as per-thruster commands (Float64MultiArray, through
 the configured allocation), ``tau[6:]`` as the joint efforts. A command that is not armed, or
-whose mode is not "tracking" / "breach-safe", a command of the wrong length, or one the
+whose mode is not "tracking" / "breach-safe" / "approach", a command of the wrong length, or one the
 conversions refuse (NaN can never reach the rig), sends zero efforts.
 
 **Watchdog.** When no command has arrived for ``command_timeout_s`` (default 0.05 s) the
@@ -502,7 +502,7 @@ class RigNode:
         self.stats.rig_commands += 1
 
     def _apply_command(self, cmd: Command, t_in: float) -> None:
-        usable = cmd.armed and cmd.mode in ("tracking", "breach-safe")
+        usable = cmd.armed and cmd.mode in ("tracking", "breach-safe", "approach")
         payloads = self._zero_payloads
         problem = None
         if usable:

@@ -8,7 +8,8 @@ At each control sample k the node samples the sensors, publishes ``State`` (step
 - **real time**: it is paced by the wall clock and applies the latest command.
 
 Watchdog: when the command in hand is older than ``command_timeout_s`` (default 3 control
-periods) or comes from a disarmed or e-stopped controller, the plant goes safe: zero thrust and
+periods) or comes from a disarmed or e-stopped controller (only an armed "tracking",
+"breach-safe" or "approach" command drives it), the plant goes safe: zero thrust and
 the joints braked (a damping torque ``-b qd`` up to the actuator limit, what a joint brake does),
 and says so in an event. A command with NaN never reaches an actuator (``plant_step`` zeroes it).
 """
@@ -27,6 +28,8 @@ from uvms.sim.current import current_world
 from uvms.sim.plant import PlantSetup, PlantState, plant_step, true_signals
 from uvms.sim.sensors import measure
 
+#: the Command modes whose (armed) effort the plant applies: the law, its safe behaviour, the approach
+USABLE_MODES = ("tracking", "breach-safe", "approach")
 #: joint brake damping of the safe state, N m s/rad (clipped at each joint's torque limit)
 BRAKE_NMS = 2.0
 
@@ -165,7 +168,7 @@ class PlantNode:
                                      else age <= self.command_timeout_s)
         if cmd is not None and not fresh and not self.lockstep:
             self.stats.stale_commands += 1
-        usable = fresh and cmd.armed and cmd.mode in ("tracking", "breach-safe")
+        usable = fresh and cmd.armed and cmd.mode in USABLE_MODES
         if usable:
             if self._safe:
                 self._safe = False

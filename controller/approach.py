@@ -1,0 +1,348 @@
+"""Recovery: a guarded, model-free approach of the tool to the panel, and the contact test that
+decides when the prescribed-performance law can take over (docs/method.md, "Recovery").
+
+Why. The force envelope needs f_min < f(0) < f_max and, at the law's start (rho(0) = 1),
+-M_lower < f(0) - f_d < M_upper (eqs. 11-12): without contact (f = 0) the law cannot start. After a
+breach or an e-stop with the tool off the panel, ``arm`` therefore runs this approach first:
+
+* **the move**: the tool's reference velocity along the panel normal (world x, the law's force
+  row) is ``v_n = v_max sat((f_target - f) / f_target)``: ``v_max`` (``speed_mps``, a few cm/s)
+  while there is no force, slowing down linearly as the force builds up, backing off above
+  ``f_target`` (a saturated proportional force loop, no stiffness needed). y, z and the orientation
+  are held where the approach started: ``ydot_r, zdot_r = sat(-k_h (p - p_start), v_max)`` and
+  ``L^T omega_r = -k_h e_o(R_e, R_start)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``;
+* **the inner loop** is the hardened PPC's, linearised (as the baselines use it): the task
+  velocity resolved by the same weighted inverse and posture task (eq. 18), the arm's compensation
+  of the vehicle's measured velocity error, then ``tau = g (zeta_r - zeta) + d_hat + J^T [f n; 0]``
+  with ``g = 4 K_zeta / rho_zeta_inf^2`` (the level-II law's linear gain at xi_zeta = 0), the same
+  bounded integral ``d_hat`` and the same clamp at ``tau_max``;
+* **contact**: the (filtered) force strictly inside the contact window (:func:`contact_window`:
+  the design's (f_min, f_max) and the law's start window (f_d - M_lower, f_d + M_upper), shrunk by
+  ``margin_N`` on each side) for ``dwell_s`` without interruption; the node then re-initialises the
+  law at that sample (new envelopes from the current errors) and hands over;
+* **guards** (after ``settle_s``, except the force ceiling and non-finite inputs, checked from the
+  first sample): distance travelled along the normal > ``max_distance_m``, time > ``max_time_s``,
+  force >= f_max, tool speed toward the panel > ``speed_limit_mps``, y/z drift > ``lateral_tolerance_m``,
+  orientation drift (|e_o| against the start) > ``orientation_tolerance``. Any of these stops the
+  approach: the tool's velocity is damped to zero by the same inner loop (``zeta_r = 0``) until its
+  speed is below ``stop_speed_mps`` or ``stop_time_s`` passed, then the outcome is ``failed`` (the
+  node disarms and raises an alarm). A non-finite input fails at once with zero effort.
+
+Pure: ``approach_step(P, A, state, inp, ref)`` is a function of the measurement, the reference and
+the parameters; time is ``inp.t_s``; the state (filters, the integral, the start pose, the dwell)
+is passed in and returned. No bus, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from .kinematics import _jacobian_kernel, _quat_to_rot
+from .ppc import ControllerInput, PPCParams, _pack, _rot_filter, _weighted_least_norm
+from .references import Reference
+from .transforms import L_matrix, orientation_error
+
+__all__ = [
+    "ApproachParams",
+    "ApproachState",
+    "ApproachTelemetry",
+    "Phase",
+    "approach_init",
+    "approach_step",
+    "contact_problem",
+    "contact_window",
+]
+
+Phase = Literal["moving", "stopping", "contact", "failed"]
+
+
+def _pos(name: str, v: float, zero_ok: bool = False) -> float:
+    v = float(v)
+    if not (math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+        raise ValueError(f"ApproachParams.{name}: must be finite and {'>=' if zero_ok else '>'} 0, got {v!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class ApproachParams:
+    """The approach's settings (SI units). ``None`` fields are resolved in ``__post_init__``.
+
+    speed_mps : m/s, the bound of the commanded normal speed (default 0.02).
+    max_distance_m : m, the largest travel along the normal from the start (default 0.25).
+    max_time_s : s, the longest approach; None = 2 max_distance / speed + 5 s.
+    dwell_s : s, how long the force must stay inside the contact window (default 0.1).
+    margin_N : N, the window's margin on each side; None = 10 % of the unshrunk window.
+    target_force_N : N, where the move would come to rest; None = the window's middle.
+    speed_limit_mps : m/s, the tool's measured speed toward the panel that stops the approach;
+        None = 2 speed_mps.
+    lateral_tolerance_m : m, the y/z drift from the start that stops it (default 0.05).
+    orientation_tolerance : |e_o| (eq. 8c, ~rad) against the start's orientation that stops it (0.15).
+    hold_gain_per_s : 1/s, the y, z and orientation hold (default 1).
+    force_filter_hz : Hz, the approach's own force filter (default 10; 0 = none).
+    settle_s : s, the speed, distance-independent drift guards start after this (default 0.5): the
+        vehicle may still be moving when the approach starts.
+    stop_speed_mps : m/s, a stopping approach is stopped below this tool speed (default 0.005).
+    stop_time_s : s, ... or after this long (default 1).
+    force_min_N, force_max_N : N, the design's contact floor and force ceiling (the node sets them
+        from ``[performance]``).
+    """
+
+    speed_mps: float = 0.02
+    max_distance_m: float = 0.25
+    max_time_s: float | None = None
+    dwell_s: float = 0.1
+    margin_N: float | None = None
+    target_force_N: float | None = None
+    speed_limit_mps: float | None = None
+    lateral_tolerance_m: float = 0.05
+    orientation_tolerance: float = 0.15
+    hold_gain_per_s: float = 1.0
+    force_filter_hz: float = 10.0
+    settle_s: float = 0.5
+    stop_speed_mps: float = 0.005
+    stop_time_s: float = 1.0
+    force_min_N: float = 0.1
+    force_max_N: float = 5.0
+
+    def __post_init__(self) -> None:
+        st = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        for name in ("speed_mps", "max_distance_m", "dwell_s", "lateral_tolerance_m", "orientation_tolerance",
+                     "hold_gain_per_s", "stop_speed_mps", "stop_time_s"):
+            st(name, _pos(name, getattr(self, name)))
+        for name in ("force_filter_hz", "settle_s", "force_min_N"):
+            st(name, _pos(name, getattr(self, name), zero_ok=True))
+        st("force_max_N", _pos("force_max_N", self.force_max_N))
+        if not self.force_max_N > self.force_min_N:
+            raise ValueError("ApproachParams: force_max_N must be > force_min_N")
+        st("max_time_s", _pos("max_time_s", 2.0 * self.max_distance_m / self.speed_mps + 5.0
+                              if self.max_time_s is None else self.max_time_s))
+        st("speed_limit_mps", _pos("speed_limit_mps", 2.0 * self.speed_mps if self.speed_limit_mps is None
+                                   else self.speed_limit_mps))
+        if self.speed_limit_mps <= self.speed_mps:
+            raise ValueError("ApproachParams.speed_limit_mps: must be > speed_mps")
+        for name in ("margin_N", "target_force_N"):
+            if getattr(self, name) is not None:
+                st(name, _pos(name, getattr(self, name), zero_ok=name == "margin_N"))
+
+
+def contact_window(P: PPCParams, A: ApproachParams, f_d_N: float) -> tuple[float, float]:
+    """The forces (N) at which the law may start: strictly inside (f_min, f_max) and inside its
+    start window (f_d - M_lower, f_d + M_upper) (rho(0) = 1, eqs. 11-12), each side shrunk by
+    ``A.margin_N`` (None: 10 % of the unshrunk width). Empty (lo >= hi) if there is no such force."""
+    lo = max(A.force_min_N, f_d_N - float(P.M_lower[0]))
+    hi = min(A.force_max_N, f_d_N + float(P.M_upper[0]))
+    m = 0.1 * (hi - lo) if A.margin_N is None else A.margin_N
+    return lo + m, hi - m
+
+
+def contact_problem(P: PPCParams, A: ApproachParams, f_N: float, f_d_N: float) -> str | None:
+    """Why the force ``f_N`` is no usable contact for the law at the reference force ``f_d_N``
+    (None when it is strictly inside :func:`contact_window`)."""
+    lo, hi = contact_window(P, A, f_d_N)
+    if not lo < hi:
+        return f"no force can start the law: the contact window ({lo:.3g}, {hi:.3g}) N is empty"
+    if not (math.isfinite(f_N) and lo < f_N < hi):
+        return f"force {f_N:.3g} N not inside the contact window ({lo:.3g}, {hi:.3g}) N"
+    return None
+
+
+@dataclass(frozen=True)
+class ApproachState:
+    """The approach's memory. t0_s (s): its start; phase; f_filt_N (N), zeta_filt (n,), p_filt_m (3,)
+    and R_filt (3, 3): the filters; p_start_m (3,), R_start (3, 3): the pose held (tool, world);
+    dwell_since_s: when the force entered the window (None: outside); stop_since_s: when the
+    approach began stopping; d_hat (n,): the inner loop's load estimate; q_nom (n_j,): the posture
+    task's target; reason: why it stopped (or what it found)."""
+
+    t0_s: float
+    phase: Phase
+    f_filt_N: float
+    zeta_filt: np.ndarray
+    p_filt_m: np.ndarray
+    R_filt: np.ndarray
+    p_start_m: np.ndarray
+    R_start: np.ndarray
+    d_hat: np.ndarray
+    q_nom: np.ndarray
+    dwell_since_s: float | None = None
+    stop_since_s: float | None = None
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class ApproachTelemetry:
+    """One approach step. e (6,): the law's errors against the reference (eq. 8, filtered force);
+    e_zeta, zeta_r (n,); f_filt_N (N); v_normal_mps: the tool's speed along the normal (+ toward
+    the panel); distance_m: travelled along the normal; window_N: the contact window; phase;
+    new_phase: the phase changed at this step (None if not); reason: why."""
+
+    t_s: float
+    e: np.ndarray
+    e_zeta: np.ndarray
+    zeta_r: np.ndarray
+    f_filt_N: float
+    v_normal_mps: float
+    distance_m: float
+    window_N: tuple[float, float]
+    phase: Phase
+    new_phase: Phase | None = None
+    reason: str = ""
+
+
+def _measure(P: PPCParams, inp: ControllerInput):
+    vd = list(P.vehicle_dofs)
+    R_wb = _quat_to_rot(np.asarray(inp.q_world_vehicle, dtype=float))
+    q = np.asarray(inp.q_joints_rad, dtype=float)
+    kin = P.kin
+    Jf, p_bt, R_bt = _jacobian_kernel(kin.dh, kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, R_wb, q)
+    J = np.concatenate([Jf[:, vd], Jf[:, 6:]], axis=1)
+    p_t = np.asarray(inp.p_world_vehicle_m, dtype=float) + R_wb @ p_bt
+    zeta = np.concatenate([np.asarray(inp.nu_body, dtype=float)[vd], np.asarray(inp.qd_joints_radps, dtype=float)])
+    return q, J, p_t, R_wb @ R_bt, zeta
+
+
+def _alpha(fc_hz: float, dt_s: float) -> float:
+    return 1.0 if fc_hz <= 0 else float(1.0 - np.exp(-2.0 * np.pi * fc_hz * dt_s))
+
+
+def approach_init(P: PPCParams, A: ApproachParams, inp: ControllerInput) -> ApproachState:
+    """The approach starting at ``inp``: the pose to hold is the tool's now, filters at the
+    measurement, the integral at zero. A non-finite input starts it ``failed``."""
+    n, nj = P.n, P.kin.n_joints
+    u = np.asarray(_pack(inp, Reference(0.0, 0.0, 0.0, np.zeros(2), np.zeros(2), np.eye(3), np.zeros(3))))
+    if not np.all(np.isfinite(u)) or float(np.dot(inp.q_world_vehicle, inp.q_world_vehicle)) < 1e-12:
+        z = np.zeros(3)
+        return ApproachState(0.0, "failed", 0.0, np.zeros(n), z, np.eye(3), z, np.eye(3), np.zeros(n),
+                             np.zeros(nj), reason="a non-finite input at the start")
+    q, _, p_t, R_e, zeta = _measure(P, inp)
+    q_nom = q.copy() if P.posture_target is None else np.asarray(P.posture_target, dtype=float)
+    return ApproachState(float(inp.t_s), "moving", float(inp.f_meas_N), zeta, p_t, R_e, p_t.copy(), R_e.copy(),
+                         np.zeros(n), q_nom)
+
+
+def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: ControllerInput, ref: Reference):
+    """One sample of the approach: (tau (6 + n_j,), ApproachTelemetry, new ApproachState).
+
+    tau = [F_body, T_body, tau_joints] as ``ppc_step``: finite and within +-tau_max; zero once
+    the phase is ``contact`` or ``failed`` (the node hands over or disarms)."""
+    n, nj, nv = P.n, P.kin.n_joints, len(P.vehicle_dofs)
+    tau_full = np.zeros(6 + nj)
+    t = float(inp.t_s)
+    u = np.asarray(_pack(inp, ref))
+    lo, hi = contact_window(P, A, float(ref.f_d_N)) if np.isfinite(ref.f_d_N) else (np.nan, np.nan)
+    zn = np.zeros(n)
+
+    def tel(st: ApproachState, e, ez, zr, v_n, dist, new=None):
+        return ApproachTelemetry(t if np.isfinite(t) else st.t0_s, e, ez, zr, st.f_filt_N, v_n, dist, (lo, hi),
+                                 st.phase, new, st.reason)
+
+    if state.phase in ("contact", "failed"):
+        return tau_full, tel(state, np.zeros(6), zn, zn, 0.0, 0.0), state
+    if not np.all(np.isfinite(u)) or float(np.dot(inp.q_world_vehicle, inp.q_world_vehicle)) < 1e-12:
+        new = replace(state, phase="failed", reason="a non-finite input: zero effort")
+        return tau_full, tel(new, np.zeros(6), zn, zn, 0.0, 0.0, "failed"), new
+    dt = P.dt_s
+    q, J, p_t, R_e, zeta = _measure(P, inp)
+    f = state.f_filt_N + _alpha(A.force_filter_hz, dt) * (float(inp.f_meas_N) - state.f_filt_N)
+    zf = state.zeta_filt + _alpha(P.velocity_filter_hz, dt) * (zeta - state.zeta_filt)
+    a_p = _alpha(P.pose_filter_hz, dt)
+    if a_p < 1.0:
+        p_t = state.p_filt_m + a_p * (p_t - state.p_filt_m)
+        R_e = _rot_filter(state.R_filt, R_e, a_p)
+    v_tool = J @ zf
+    v_n = float(v_tool[0])
+    dist = float(p_t[0] - state.p_start_m[0])
+    e_hold = np.r_[p_t[1:] - state.p_start_m[1:], orientation_error(R_e, state.R_start)]
+    e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1],
+              orientation_error(R_e, ref.R_world_desired)]
+    elapsed = t - state.t0_s
+    phase, reason, new_phase = state.phase, state.reason, None
+    dwell, stop_since = state.dwell_since_s, state.stop_since_s
+    if phase == "moving":
+        problem = None
+        settled = elapsed >= A.settle_s
+        if f >= A.force_max_N:
+            problem = f"force {f:.3g} N reached the ceiling f_max = {A.force_max_N:g} N"
+        elif settled and v_n > A.speed_limit_mps:
+            problem = f"tool speed toward the panel {v_n:.3g} m/s above the limit {A.speed_limit_mps:g} m/s"
+        elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m:
+            problem = (f"the tool drifted {1e3 * float(np.max(np.abs(e_hold[:2]))):.0f} mm along the panel "
+                       f"(tolerance {1e3 * A.lateral_tolerance_m:.0f} mm)")
+        elif settled and float(np.linalg.norm(e_hold[2:])) > A.orientation_tolerance:
+            problem = (f"the tool's orientation drifted |e_o| = {float(np.linalg.norm(e_hold[2:])):.3g} "
+                       f"(tolerance {A.orientation_tolerance:g})")
+        elif dist > A.max_distance_m:
+            problem = f"no contact within {A.max_distance_m:g} m of travel"
+        elif elapsed > A.max_time_s:
+            problem = f"no contact within {A.max_time_s:g} s"
+        if problem is not None:
+            phase, reason, new_phase, stop_since, dwell = "stopping", problem, "stopping", t, None
+        elif lo < f < hi:
+            if dwell is None:
+                dwell = t
+            if t - dwell >= A.dwell_s - 1e-12:
+                phase, new_phase = "contact", "contact"
+                reason = (f"contact: force {f:.3g} N inside ({lo:.3g}, {hi:.3g}) N for {A.dwell_s:g} s, "
+                          f"after {dist * 1e3:.0f} mm and {elapsed:.2f} s")
+        else:
+            dwell = None
+    elif phase == "stopping":
+        if float(np.linalg.norm(v_tool[:3])) < A.stop_speed_mps or t - (stop_since or t) >= A.stop_time_s:
+            phase, new_phase = "failed", "failed"
+    new_state = ApproachState(state.t0_s, phase, f, zf, p_t, R_e, state.p_start_m, state.R_start, state.d_hat,
+                              state.q_nom, dwell, stop_since, reason)
+    if phase in ("contact", "failed"):
+        return tau_full, tel(new_state, e, zn, zn, v_n, dist, new_phase), new_state
+    # --- the task-space reference velocity
+    xr = np.zeros(6)
+    ok = True
+    if phase == "moving":
+        f_t = A.target_force_N if A.target_force_N is not None else 0.5 * (lo + hi)
+        xr[0] = A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
+        xr[1:3] = np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
+        L = L_matrix(R_e, state.R_start)
+        try:
+            xr[3:] = np.linalg.solve(L.T, -A.hold_gain_per_s * e_hold[2:])
+        except np.linalg.LinAlgError:
+            ok = False
+        winv = 1.0 / np.asarray(P.pinv_weights)
+        zr, okw = _weighted_least_norm(J, winv, xr, np.zeros(n))
+        ok = ok and okw
+        if ok and P.posture_gain > 0:  # the posture task through its own (vehicle-cheap) projector
+            zp = np.zeros(n)
+            zp[nv:] = -P.posture_gain * (q - state.q_nom)
+            zpn, okp = _weighted_least_norm(J, 1.0 / np.asarray(P.posture_weights), np.zeros(6), zp)
+            if okp:
+                zr = zr + zpn
+        if ok and P.vehicle_compensation > 0 and nv > 0:  # the arm cancels the vehicle's velocity error
+            rv = J[:, :nv] @ (zf[:nv] - zr[:nv])
+            Ja = J[:, nv:]
+            W = np.asarray(P.compensation_row_weights)
+            M = Ja.T @ (W[:, None] * Ja) + 1e-9 * np.eye(nj)
+            zr = zr.copy()
+            zr[nv:] -= P.vehicle_compensation * np.linalg.solve(M, Ja.T @ (W * rv))
+    else:  # stopping: damp the velocity to zero
+        zr = np.zeros(n)
+    # --- the inner loop: the hardened level II, linearised (g = 4 K_zeta / rho_zeta_inf^2)
+    g = 4.0 * np.asarray(P.K_zeta) / np.asarray(P.rho_zeta_inf) ** 2
+    tmax = np.asarray(P.tau_max)
+    d_hat = state.d_hat
+    tau = g * (zr - zf) + d_hat
+    if P.contact_feedforward:
+        tau = tau + f * J[0]
+    if not (ok and np.all(np.isfinite(tau)) and np.all(np.isfinite(zr))):
+        new_state = replace(new_state, phase="failed", reason="a numerical failure in the approach law")
+        return tau_full, tel(new_state, e, zn, zn, v_n, dist, "failed"), new_state
+    dn = np.clip(d_hat - dt * np.asarray(P.integral_gain) * (zf - zr), -np.asarray(P.integral_limit),
+                 np.asarray(P.integral_limit))
+    wind = ((tau >= tmax) & (dn > d_hat)) | ((tau <= -tmax) & (dn < d_hat))
+    d_hat = np.where(wind, d_hat, dn)
+    tau = np.clip(tau, -tmax, tmax)
+    tau_full[list(P.vehicle_dofs)] = tau[:nv]
+    tau_full[6:] = tau[nv:]
+    new_state = replace(new_state, d_hat=d_hat)
+    return tau_full, tel(new_state, e, zf - zr, zr, v_n, dist, new_phase), new_state

@@ -1,0 +1,259 @@
+"""The recovery approach (controller.approach) in closed loop with the team's plant (uvms.sim, the
+paper-sim scenario with its current and 5 % noise), and its guards.
+
+The loop below is the offline loop's (sample the sensors, run the controller, step the plant),
+with the node's hand-over: approach_step until its phase is "contact", then the law is
+initialised at that very sample and runs from there. True signals (force, tool pose) come from
+the plant, never from the measurement."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from uvms.compose import plant_from_scenario
+from uvms.controller.approach import (
+    ApproachParams,
+    approach_init,
+    approach_step,
+    contact_problem,
+    contact_window,
+)
+from uvms.controller.kinematics import quat_to_rot, robot_description, tool_pose, tool_pose_body
+from uvms.controller.ppc import ControllerInput
+from uvms.controller.references import compile_reference
+from uvms.controller.supervisor import Supervisor, apply_op, effort_allowed, on_approach_outcome
+from uvms.controller.transforms import orientation_error
+from uvms.loop import envelope_violations
+from uvms.runner import build_controller
+from uvms.scenario import load_scenario
+from uvms.sim.plant import initial_state, plant_step, true_signals
+from uvms.sim.sensors import initial_sensor_state, measure
+
+SCENARIO = load_scenario("paper-sim")
+KIN, _ = robot_description(SCENARIO.robot.preset)
+PERF = SCENARIO.performance
+
+
+def _plant_off_the_panel(gap_m: float, seed: int = 3):
+    """paper-sim's plant with the tool ``gap_m`` in front of the panel (at rest, no contact)."""
+    rng = np.random.default_rng(seed)
+    plant = plant_from_scenario(SCENARIO, rng)
+    p_tool = plant.state0.contact[4:7].copy()
+    p_tool[0] = plant.model.params.contact.panel_x_m - gap_m
+    st = initial_state(plant.model, p_tool, SCENARIO.initial.vehicle_rpy_rad, SCENARIO.initial.joints_rad,
+                       plant.state0.current)
+    assert st.contact[0] == 0.0  # no contact at the start
+    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
+    return plant, st, sst, rng
+
+
+def _true_errors(plant, st, ref) -> np.ndarray:
+    """The true e of eq. (8) (the plant's force and tool pose), as uvms.loop logs it."""
+    n = plant.model.n_joints
+    _, R_bt = tool_pose_body(KIN, st.x[7:7 + n])
+    p = st.contact[4:7]
+    e_o = orientation_error(quat_to_rot(st.x[3:7]) @ R_bt, ref.R_world_desired)
+    return np.r_[st.contact[0] - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1], e_o]
+
+
+def _run(gap_m: float, A: ApproachParams, track_s: float, max_s: float = 20.0):
+    """Approach from ``gap_m`` off the panel, then (at contact) the law for ``track_s``."""
+    plant, st, sst, rng = _plant_off_the_panel(gap_m)
+    law = build_controller(SCENARIO, plant)
+    P = law.params
+    ref_fn = compile_reference(SCENARIO.reference)
+    dt = plant.control_period_s
+    out = SimpleNamespace(phases=[], f_true=[], v_true=[], t=[], x=[], taus=[], handover=None, cst0=None,
+                          rows=[], reason="", tau_after_end=[])
+    ast, cst, t_end = None, None, None
+    x_prev = st.contact[4]
+    for k in range(int(round(max_s / dt))):
+        true = true_signals(plant.model, st)
+        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
+        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
+                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        ref = ref_fn(st.t_s)
+        if cst is None:
+            if ast is None:
+                ast = approach_init(P, A, inp)
+            tau, at, ast = approach_step(P, A, ast, inp, ref)
+            out.phases.append(at.phase)
+            out.f_true.append(st.contact[0])
+            out.v_true.append((st.contact[4] - x_prev) / dt)
+            out.t.append(st.t_s)
+            out.x.append(st.contact[4])
+            if at.phase == "contact":  # the node's hand-over: the law starts at this sample
+                out.handover, out.reason = st.t_s, at.reason
+                cst = law.init(inp, ref)
+                out.cst0 = cst
+                tau, tel, cst = law.step(cst, inp, ref)
+                t_end = st.t_s + track_s
+            elif at.phase == "failed":
+                out.reason = at.reason
+                out.tau_after_end.append(np.array(tau))
+                if t_end is None:
+                    t_end = st.t_s + 0.5  # keep stepping a little: the effort must stay zero
+        else:
+            tau, tel, cst = law.step(cst, inp, ref)
+            e = _true_errors(plant, st, ref)
+            rho = np.asarray(tel.rho)
+            out.rows.append((st.t_s, e, -P.M_lower * rho, P.M_upper * rho, tel.breach))
+        out.taus.append(np.array(tau))
+        if t_end is not None and st.t_s >= t_end:
+            break
+        x_prev = st.contact[4]
+        st = plant_step(plant.model, st, np.asarray(tau, dtype=float), plant.step, plant.current, rng)
+    out.P = P
+    return out
+
+
+def _envelope_run(rows) -> SimpleNamespace:
+    """The tracking part as the columns uvms.loop.envelope_violations reads."""
+    cols = {"t_s": np.array([r[0] for r in rows])}
+    for i, c in enumerate(("f", "y", "z", "o1", "o2", "o3")):
+        cols[f"e_{c}"] = np.array([r[1][i] for r in rows])
+        cols[f"lo_{c}"] = np.array([r[2][i] for r in rows])
+        cols[f"hi_{c}"] = np.array([r[3][i] for r in rows])
+    return SimpleNamespace(columns=cols)
+
+
+def _params(**kw) -> ApproachParams:
+    return ApproachParams(force_min_N=PERF.force_min_N, force_max_N=PERF.force_max_N, **kw)
+
+
+def test_contact_window_of_table_4():
+    """Table 4: the law's start window (f_d - 3.9, f_d + 1) = (0.1, 5) N and (f_min, f_max) = (0.1, 5) N
+    agree; 10 % of it on each side is 0.49 N."""
+    law = build_controller(SCENARIO, plant_from_scenario(SCENARIO, np.random.default_rng(0)))
+    lo, hi = contact_window(law.params, _params(), 4.0)
+    assert lo == pytest.approx(0.59) and hi == pytest.approx(4.51)
+    assert contact_problem(law.params, _params(), 0.0, 4.0).startswith("force 0 N not inside the contact window")
+    assert contact_problem(law.params, _params(), 4.0, 4.0) is None
+    assert contact_problem(law.params, _params(), float("nan"), 4.0) is not None
+    # f_d = 1 N: the law's own window (1 - 3.9, 1 + 1) caps the top at 2 N
+    lo, hi = contact_window(law.params, _params(margin_N=0.0), 1.0)
+    assert (lo, hi) == (pytest.approx(0.1), pytest.approx(2.0))
+    assert "is empty" in contact_problem(law.params, _params(margin_N=3.0), 1.0, 1.0)
+
+
+def test_approach_params_are_checked():
+    for bad in ({"speed_mps": 0.0}, {"speed_mps": float("nan")}, {"max_distance_m": -1.0}, {"dwell_s": 0.0},
+                {"speed_limit_mps": 0.01}, {"force_min_N": 5.0, "force_max_N": 5.0}):
+        with pytest.raises(ValueError, match="ApproachParams"):
+            ApproachParams(**bad)
+    A = ApproachParams(speed_mps=0.03, max_distance_m=0.1)
+    assert A.max_time_s == pytest.approx(2 * 0.1 / 0.03 + 5.0) and A.speed_limit_mps == pytest.approx(0.06)
+    with pytest.raises(Exception):
+        A.speed_mps = 1.0  # frozen
+
+
+def test_approach_reaches_contact_below_its_speed_and_the_law_then_holds_its_envelopes():
+    """3 cm off the panel at 3 cm/s (a non-default speed): contact without exceeding f_max, the
+    tool's true normal speed below the bound, then the law re-initialised at contact holds every
+    true error strictly inside its envelope for 5 s."""
+    A = _params(speed_mps=0.03)
+    r = _run(0.03, A, track_s=5.0)
+    assert r.handover is not None, r.reason
+    assert r.cst0.breach is None  # the law's initialisation at contact is feasible
+    assert r.cst0.t0_s == pytest.approx(r.handover)  # new envelopes from the contact sample on
+    f = np.array(r.f_true)
+    assert f.max() < PERF.force_max_N
+    lo, hi = contact_window(r.P, A, 4.0)
+    assert lo < f[-1] < hi  # the true force at hand-over is inside the window too
+    v = np.array(r.v_true)
+    assert v.max() < 1.2 * A.speed_mps, v.max()  # the bound (3 cm/s) plus the loop's ripple
+    assert v.max() > 0.8 * A.speed_mps  # and it did move at about that speed
+    # the law, from contact on
+    assert len(r.rows) * r.P.dt_s >= 5.0 - 1e-9
+    assert not any(row[4] for row in r.rows), "a breach after the hand-over"
+    assert envelope_violations(_envelope_run(r.rows)) == []
+    f_track = np.array([row[1][0] for row in r.rows]) + 4.0
+    assert PERF.force_min_N < f_track.min() and f_track.max() < PERF.force_max_N
+    assert abs(f_track[-1] - 4.0) < 0.1
+
+
+@pytest.mark.parametrize("guard, kw, text", [
+    ("distance", {"max_distance_m": 0.03}, "no contact within 0.03 m of travel"),
+    ("time", {"max_time_s": 0.8}, "no contact within 0.8 s"),
+])
+def test_no_panel_within_the_guard_stops_holds_and_disarms_with_zero_effort(guard, kw, text):
+    """10 cm off the panel with a 3 cm (or 0.8 s) guard: it stops, holds, fails; the supervisor
+    disarms; the effort is zero from then on; no contact was ever made."""
+    A = _params(**kw)
+    r = _run(0.10, A, track_s=0.0, max_s=6.0)
+    assert r.handover is None and text in r.reason
+    assert "stopping" in r.phases and r.phases[-1] == "failed"
+    i_stop = r.phases.index("stopping")
+    assert all(p == "moving" for p in r.phases[:i_stop])
+    assert max(r.f_true) == 0.0
+    assert r.tau_after_end and all(not np.any(t) for t in r.tau_after_end)
+    sup = on_approach_outcome(Supervisor("approach", "approach by operator"), "failed", r.reason)
+    assert sup.state == "disarmed" and not effort_allowed(sup) and text in sup.reason and sup.needs_reinit
+    if guard == "distance":  # it stopped about where the guard is (plus the stopping distance)
+        travel = max(r.x) - r.x[0]
+        assert 0.03 <= travel < 0.03 + 0.01, travel
+
+
+def _resting_input(t_s: float, f_N: float, surge_mps: float = 0.0, q0=(0.0, 1.3, -1.3, 0.0)) -> ControllerInput:
+    q0 = np.array(q0)
+    p_tool, _ = tool_pose(KIN, np.zeros(3), np.eye(3), q0)
+    nu = np.zeros(6)
+    nu[0] = surge_mps
+    return ControllerInput(t_s, -p_tool + np.array([-0.05, 0.0, 0.0]), np.array([1.0, 0, 0, 0]), nu, q0, np.zeros(4), f_N)
+
+
+def _ref():
+    return compile_reference(SCENARIO.reference)(0.0)
+
+
+@pytest.fixture(scope="module")
+def P():
+    return build_controller(SCENARIO, plant_from_scenario(SCENARIO, np.random.default_rng(0))).params
+
+
+def test_a_too_fast_tool_stops_the_approach_after_the_settling_time(P):
+    A = _params()
+    st = approach_init(P, A, _resting_input(0.0, 0.0))
+    phases = []
+    for k in range(1, 900):  # the vehicle rushes toward the panel at 0.1 m/s
+        _, at, st = approach_step(P, A, st, _resting_input(k * 1e-3, 0.0, surge_mps=0.1), _ref())
+        phases.append(at.phase)
+    assert phases[:int(A.settle_s / 1e-3) - 1] == ["moving"] * (int(A.settle_s / 1e-3) - 1)  # not before
+    assert "stopping" in phases and "above the limit 0.04 m/s" in st.reason
+
+
+def test_the_force_ceiling_and_a_bad_input_stop_it_at_once(P):
+    A = _params()
+    st = approach_init(P, A, _resting_input(0.0, 0.0))
+    st = replace(st, f_filt_N=6.0)
+    _, at, st2 = approach_step(P, A, st, _resting_input(1e-3, 6.0), _ref())
+    assert at.new_phase == "stopping" and "ceiling" in st2.reason
+    bad = _resting_input(1e-3, float("nan"))
+    tau, at, st3 = approach_step(P, A, st, bad, _ref())
+    assert at.phase == "failed" and not np.any(tau) and np.all(np.isfinite(tau))
+    assert approach_init(P, A, bad).phase == "failed"
+
+
+def test_the_supervisor_goes_to_approach_without_contact_and_back():
+    why = "force 0 N not inside the contact window (0.59, 4.51) N"
+    # an arm without contact approaches, even with the law latched at its re-initialisation off the panel
+    d = apply_op(Supervisor("disarmed", "reset", needs_reinit=False), "arm", state_fresh=True, law_breached=True,
+                 no_contact=why)
+    assert d.accepted and d.supervisor.state == "approach" and why in d.reason and effort_allowed(d.supervisor)
+    # a latched breach-safe still needs a reset; a stale state still refuses
+    assert not apply_op(Supervisor("breach-safe"), "arm", state_fresh=True, law_breached=True, no_contact=why).accepted
+    assert not apply_op(Supervisor(), "arm", state_fresh=False, law_breached=False, no_contact=why).accepted
+    sup = d.supervisor
+    assert apply_op(sup, "arm", state_fresh=True, law_breached=True, no_contact=why).reason == "already approaching the panel"
+    for name, state in (("disarm", "disarmed"), ("estop", "estop"), ("reset", "disarmed")):
+        out = apply_op(sup, name, state_fresh=True, law_breached=False).supervisor
+        assert out.state == state and not effort_allowed(out) and out.needs_reinit == (name != "estop")
+    # contact hands over to armed (the lease kept); a failure disarms
+    leased = Supervisor("approach", "approach by pilot alice", lease="L-1", holder="alice")
+    armed = on_approach_outcome(leased, "contact", "contact: force 0.6 N")
+    assert armed.state == "armed" and armed.lease == "L-1" and armed.holder == "alice"
+    assert on_approach_outcome(Supervisor(), "contact", "x") == Supervisor()  # not approaching: unchanged
