@@ -1,0 +1,96 @@
+"""Recovery over a real Zenoh bus (loopback), the plant and the controller as processes in lockstep:
+tracking, an e-stop, the vehicle pushed off the panel by the contact's own spring (force 0, the
+tool off the panel), reset, arm -> approach -> tracking, and then the force inside the band with
+no breach for 3 s (docs/method.md, "Recovery")."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uvms.bus.messages import Ops
+from uvms.bus.session import BusConfig, BusNode, free_port
+from uvms.scenario import load_scenario
+
+from test_bus_processes import Collector, rendezvous, spawn, stop
+
+SCENARIO = load_scenario("paper-sim")
+F_MIN, F_MAX = SCENARIO.performance.force_min_N, SCENARIO.performance.force_max_N
+SPEED = 0.02  # the approach's default speed, m/s
+
+
+def _truth_by_step(col):
+    with col.lock:
+        return sorted(col.got["truth"], key=lambda m: m.seq)
+
+
+def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("truth", "events", "telemetry", "command"))
+    ctrl = spawn("controller", "--scenario", "paper-sim", "--arm", "--telemetry-every", "10", port=port)
+    plant = spawn("sim", "--scenario", "paper-sim", "--duration", "40", "--lockstep", port=port)
+    op = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)))
+    try:
+        ops = op.publisher("ops")
+        assert ops.wait_matching(10.0)
+        # 1. tracking for 1 s of simulated time
+        assert col.wait(lambda: len(col.got["truth"]) > 1000, 120.0), "no closed loop"
+        with col.lock:
+            assert all(c.mode == "tracking" and c.armed for c in col.got["command"][-100:])
+        ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="estop", by="test"))
+        assert col.wait(lambda: any(c.mode == "estop" for c in col.got["command"][-50:]), 10.0)
+        with col.lock:
+            k_estop = min(c.step for c in col.got["command"] if c.mode == "estop")
+        # 2. the vehicle drifts off: no force, the tool at least 2 cm in front of the panel
+        def off_the_panel():
+            tr = _truth_by_step(col)[-200:]
+            return len(tr) == 200 and all(m.f_true_N == 0.0 and m.p_world_tool_m[0] < -0.02 for m in tr)
+        assert col.wait(off_the_panel, 120.0), "the vehicle did not drift off the panel"
+        with col.lock:
+            assert all(not c.armed and not any(c.tau) for c in col.got["command"] if c.step >= k_estop)
+        # 3. reset, arm: no contact, so the controller approaches instead of breaching at once
+        ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="reset", by="test"))
+        ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="arm", by="test"))
+        assert col.wait(lambda: any(e.kind == "recovery" and "approach started" in e.text for e in col.events()), 10.0)
+        assert col.wait(lambda: any(c.mode == "approach" for c in col.got["command"]), 10.0)
+        assert col.wait(lambda: any(e.kind == "recovery" and "tracking" in e.text for e in col.events()), 120.0), \
+            [e.text for e in col.events()]
+        with col.lock:
+            approach = sorted((c for c in col.got["command"] if c.mode == "approach"), key=lambda c: c.step)
+            k_hand = min(c.step for c in col.got["command"] if c.mode == "tracking" and c.step > k_estop)
+        # 4. three seconds of tracking after the hand-over
+        assert col.wait(lambda: len(col.got["truth"]) > k_hand + 3000, 120.0)
+        assert col.wait(lambda: any(t.t_s > (k_hand + 3000) * 1e-3 for t in col.got["telemetry"]), 20.0)
+    finally:
+        (p_out, p_err), _ = stop(plant, ctrl)
+        op.close()
+        col.close()
+        hub.close()
+    truth = {m.seq: m for m in col.got["truth"]}
+    events = col.events()
+    start = [e for e in events if e.kind == "recovery" and "approach started" in e.text]
+    assert start and start[0].severity == "info" and "not inside the contact window" in start[0].text
+    assert not [e for e in events if e.kind == "recovery" and e.severity == "alarm"]
+    # the approach drove the plant: armed, non-zero effort, contiguous up to the hand-over
+    assert approach and all(c.armed and any(c.tau) for c in approach)
+    steps = [c.step for c in approach]
+    assert steps == list(range(steps[0], steps[-1] + 1)) and steps[-1] + 1 == k_hand
+    # it started off the panel, moved at about its speed (never faster than 1.25 times it) ...
+    x = np.array([truth[k].p_world_tool_m[0] for k in range(steps[0], k_hand + 1)])
+    assert truth[steps[0]].f_true_N == 0.0 and x[0] < -0.02
+    v = np.diff(x) / 1e-3
+    settle = 500  # ApproachParams.settle_s: the vehicle is still drifting away when it starts
+    assert v[settle:].max() < 1.25 * SPEED and np.median(v[settle:]) > 0.5 * SPEED
+    # ... and made contact inside the band without exceeding f_max
+    f_app = np.array([truth[k].f_true_N for k in range(steps[0], k_hand + 1)])
+    assert f_app.max() < F_MAX and F_MIN < f_app[-1]
+    # after the hand-over: the force inside (f_min, f_max) and no breach for 3 s
+    f_after = np.array([truth[k].f_true_N for k in range(k_hand, k_hand + 3000)])
+    assert F_MIN < f_after.min() and f_after.max() < F_MAX
+    tel = [t for t in col.got["telemetry"] if k_hand * 1e-3 <= t.t_s <= (k_hand + 3000) * 1e-3]
+    assert len(tel) > 250 and all(t.controller_state == "armed" and not t.breach for t in tel)
+    assert not [e for e in events if e.kind == "breach" and e.t_s >= k_hand * 1e-3]
+    cmds = [c for c in col.got["command"] if k_hand <= c.step < k_hand + 3000]
+    assert cmds and all(c.mode == "tracking" and c.armed for c in cmds)
+    # the force is on its way to f_d = 4 N
+    assert f_after[-500:].mean() > 3.0
