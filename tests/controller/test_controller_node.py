@@ -45,18 +45,22 @@ def _resting_state_fields() -> dict:
 class Rig:
     """The test's side of the bus: a plant stand-in, a console stand-in, and what came back."""
 
-    def __init__(self, pilot_timeout_s: float):
+    def __init__(self, pilot_timeout_s: float, f_meas_N: float = 4.0, approach=None, telemetry_every: int = 1000):
         port = free_port()
+        self.f_meas_N = f_meas_N  #: the force the plant stand-in measures (the test may change it)
         self.bus = BusNode(BusConfig.local(port))
         self.ctrl = ControllerNode(SETTINGS, lambda s: law_from_settings(s, TAU_MAX), BusConfig.local(port),
-                                   telemetry_every=1000, stale_after_s=5.0, pilot_timeout_s=pilot_timeout_s)
+                                   telemetry_every=telemetry_every, stale_after_s=5.0, pilot_timeout_s=pilot_timeout_s,
+                                   approach=approach)
         self.lock = threading.Lock()
         self.commands: list[Command] = []
         self.events: list[Event] = []
+        self.telemetry: list = []
         self.pilot: tuple[str, str] | None = None  # (holder, lease) the console stand-in sends, None: silent
         self.pilot_sent = 0
         self.bus.subscribe("command", self._on_command)
         self.bus.subscribe("events", self._on_event)
+        self.bus.subscribe("telemetry", self._on_telemetry)
         self.pub_state = self.bus.publisher("state")
         self.pub_pilot = self.bus.publisher("pilot")
         self.pub_ops = self.bus.publisher("ops")
@@ -77,9 +81,14 @@ class Rig:
         with self.lock:
             self.events.append(e)
 
+    def _on_telemetry(self, t) -> None:
+        with self.lock:
+            self.telemetry.append(t)
+
     def _states(self) -> None:
         fields, k = _resting_state_fields(), 0
         while not self._stop.wait(0.005):
+            fields["f_meas_N"] = self.f_meas_N
             self.pub_state.put(State(robot="uvms", t_s=k * 1e-3, seq=k, step=k, **fields))
             k += 1
 
@@ -245,3 +254,91 @@ def test_pilot_timeout_setting():
     for bad in ("0", "-1", "soon", "inf"):
         with pytest.raises(ValueError, match="UVMS_PILOT_TIMEOUT_S"):
             pilot_timeout_from_env({"UVMS_PILOT_TIMEOUT_S": bad})
+
+
+# ----------------------------------------------------------------------------------------------
+# recovery (docs/method.md, "Recovery"): an arm without contact approaches the panel
+
+
+def _approach_rig(**approach) -> Rig:
+    from uvms.controller.approach import ApproachParams
+
+    return Rig(pilot_timeout_s=1.0, f_meas_N=0.0, approach=ApproachParams(**approach), telemetry_every=10)
+
+
+def test_an_arm_without_contact_approaches_and_hands_over_at_contact():
+    rig = _approach_rig(dwell_s=0.05)
+    try:
+        rig.op("arm")
+        ev = rig.wait_event("recovery", "approach started")
+        assert ev.severity == "info" and "force 0 N not inside the contact window (0.59, 4.51) N" in ev.text
+        assert "0.02 m/s" in ev.text
+        rig.wait_event("audit", "arm by test: accepted (no usable contact")
+        n0 = rig.n_commands()
+        assert wait_until(lambda: len(rig.commands_after(n0)) > 30, 10.0)
+        moving = rig.commands_after(n0 + 1)
+        assert all(c.mode == "approach" and c.armed for c in moving) and any(any(c.tau) for c in moving)
+        assert wait_until(lambda: any(t.controller_state == "approach" for t in rig.telemetry), 10.0)
+        # a parameter change while approaching is refused, with the reason
+        reply = rig.bus.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="set", by="test",
+                                                      changes={"controller.force_filter_hz": 3.0}), timeout_s=20.0)
+        assert not reply.accepted and "approaching the panel" in reply.reasons[0]
+        rig.f_meas_N = 2.0  # the tool touches the panel: inside the window for the dwell, then the hand-over
+        ev = rig.wait_event("recovery", "law re-initialised")
+        assert ev.severity == "info" and "contact: force" in ev.text and ev.text.endswith("tracking")
+        n1 = rig.n_commands()
+        assert wait_until(lambda: len(rig.commands_after(n1)) > 30, 10.0)
+        assert all(c.mode == "tracking" and c.armed for c in rig.commands_after(n1))
+        assert rig.ctrl.sup.state == "armed" and rig.ctrl._cst.breach is None
+        assert rig.ctrl._t0 == pytest.approx(float(ev.t_s))  # the envelopes start at contact
+    finally:
+        rig.close()
+
+
+def test_an_approach_that_finds_no_panel_stops_with_an_alarm_and_disarms():
+    rig = _approach_rig(max_time_s=0.3, stop_time_s=0.05)
+    try:
+        rig.op("arm")
+        rig.wait_event("recovery", "approach started")
+        ev = rig.wait_event("recovery", "approach stopped: no contact within 0.3 s")
+        assert ev.severity == "alarm"
+        ev = rig.wait_event("recovery", "approach failed")
+        assert ev.severity == "alarm" and ev.text.endswith("disarmed")
+        n0 = rig.n_commands()
+        assert wait_until(lambda: len(rig.commands_after(n0)) > 30, 10.0)
+        after = rig.commands_after(n0 + 1)
+        assert all(c.mode == "disarmed" and not c.armed and not any(c.tau) for c in after)
+        assert rig.ctrl.sup.state == "disarmed" and "approach failed" in rig.ctrl.sup.reason
+    finally:
+        rig.close()
+
+
+def test_estop_and_disarm_end_an_approach_at_once():
+    rig = _approach_rig()
+    try:
+        for stop_op, mode in (("estop", "estop"), ("disarm", "disarmed")):
+            if stop_op == "disarm":
+                rig.op("reset")
+                rig.wait_event("audit", "reset by test: accepted")
+            rig.op("arm")
+            assert wait_until(lambda: rig.ctrl.sup.state == "approach", 10.0)
+            rig.op(stop_op)
+            ev = rig.wait_event("recovery", f"approach ended by {stop_op}")
+            assert ev.severity == "warning"
+            n0 = rig.n_commands()
+            assert wait_until(lambda: len(rig.commands_after(n0)) > 20, 10.0)
+            assert all(c.mode == mode and not c.armed and not any(c.tau) for c in rig.commands_after(n0 + 1))
+            with rig.lock:
+                rig.events.clear()
+    finally:
+        rig.close()
+
+
+def test_approach_speed_setting():
+    from uvms.controller.node import approach_from_env
+
+    assert approach_from_env({}).speed_mps == 0.02
+    assert approach_from_env({"UVMS_APPROACH_SPEED_MPS": "0.04"}).speed_mps == 0.04
+    for bad in ("0", "-0.1", "fast", "nan"):
+        with pytest.raises(ValueError, match="UVMS_APPROACH_SPEED_MPS"):
+            approach_from_env({"UVMS_APPROACH_SPEED_MPS": bad})

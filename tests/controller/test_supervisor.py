@@ -127,3 +127,18 @@ def test_pilot_problem_names_the_reason():
     assert pilot_problem(PilotSeen("a", "L", 0.0), 0.5, 1.0) is None
     assert pilot_problem(PilotSeen("a", "L", 0.0), 2.5, 1.0) == "no pilot heartbeat for 2.50 s (timeout 1 s)"
     assert pilot_problem(PilotSeen("", "", 0.0), 0.1, 1.0) == "the pilot stream says nobody holds control"
+
+
+@pytest.mark.parametrize("seq", list(itertools.product(OPS, repeat=3)))
+def test_without_contact_effort_only_when_armed_breach_safe_or_approaching(seq):
+    """The same sequences when every arm finds no usable contact: an arm approaches (never arms the
+    law directly), e-stop always latches, disarm and reset always end the effort."""
+    sup = Supervisor()
+    for name in seq:
+        sup = apply_op(sup, name, state_fresh=True, law_breached=True, no_contact="force 0 N").supervisor
+        assert effort_allowed(sup) == (sup.state in ("armed", "breach-safe", "approach"))
+        assert sup.state != "armed"
+        if name == "estop":
+            assert sup.state == "estop"
+        if name in ("disarm", "reset") and sup.state != "estop":
+            assert not effort_allowed(sup)
