@@ -296,10 +296,10 @@ class SessionStore:
         with self._lock:
             return self._by_id.pop(sid, None)
 
-    def drop_user(self, user: str) -> list[Session]:
-        """End every session of ``user`` (removed, or a password reset by an admin)."""
+    def drop_user(self, user: str, keep: str | None = None) -> list[Session]:
+        """End every session of ``user`` but ``keep`` (removed, a password changed or reset)."""
         with self._lock:
-            gone = [s for s in self._by_id.values() if s.user == user]
+            gone = [s for s in self._by_id.values() if s.user == user and s.id != keep]
             for s in gone:
                 del self._by_id[s.id]
         return gone

@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 from .audit import AuditLog
 from .auth import RANK, Session, SessionStore, UserError, UserStore, check_password
-from .hygiene import CommandGuard, LoginThrottle, Refusal
+from .hygiene import CommandGuard, LoginThrottle, Refusal, TokenBucket
 from .lease import LeaseState, Outcome
 
 __all__ = ["Security", "Caller", "Refused", "COOKIE"]
@@ -90,6 +90,12 @@ class Security:
         self._changed = on_lease_change  # the pilot stream says the new holder at once
         self.clock, self.wall = clock, wall
         self.lock = threading.RLock()
+        # an argon2 check takes ~0.1 s and 64 MiB: a login flood must not run dozens at once
+        self._hashing = threading.BoundedSemaphore(2)
+        # anonymous refusals are audited at most 5/s per address (bursts of 20), so that a flood
+        # cannot fill the disk; the next line written says how many were left out
+        self._anon_audit: dict[str, TokenBucket] = {}
+        self._anon_skipped: dict[str, int] = {}
 
     # -- who is asking ---------------------------------------------------------------------------
 
@@ -177,9 +183,31 @@ class Security:
                                  after=after, outcome=outcome, why=why, t_s=self.sim_time())
 
     def _audited(self, c: Caller, what: str, e: Refused, audit: bool = True) -> Refused:
-        if audit:
-            self.record(c, what, "refused", f"{e.refusal.code}: {e.refusal.reason}")
+        if not audit:
+            return e
+        why = f"{e.refusal.code}: {e.refusal.reason}"
+        if c.session is None:
+            note = self._anon_budget(c.ip)
+            if note is None:
+                return e
+            why += note
+        self.record(c, what, "refused", why)
         return e
+
+    def _anon_budget(self, ip: str) -> str | None:
+        """None when this address's allowance of anonymous refusal lines is used up (the line
+        is left out), else a note on how many were left out before this one."""
+        with self.lock:
+            b = self._anon_audit.get(ip)
+            if b is None:
+                if len(self._anon_audit) > 10_000:
+                    self._anon_audit.clear()
+                b = self._anon_audit[ip] = TokenBucket(5.0, 20.0, self.clock())
+            if not b.take(self.clock()):
+                self._anon_skipped[ip] = self._anon_skipped.get(ip, 0) + 1
+                return None
+            skipped = self._anon_skipped.pop(ip, 0)
+        return f" ({skipped} more anonymous refusals from {ip} not logged)" if skipped else ""
 
     # -- login, logout, password -----------------------------------------------------------------
 
@@ -198,10 +226,13 @@ class Security:
             left = self.throttle.locked(keys, self.clock())
         if left > 0:
             e = _refuse(429, "throttled", f"too many failed logins: try again in {left:.0f} s", left)
-            self.audit.record(who=name[:64], ip=ip, client=client, what="login", outcome="refused",
-                              why=f"throttled: locked for {left:.1f} s more", t_s=self.sim_time())
+            note = self._anon_budget(ip)
+            if note is not None:
+                self.audit.record(who=name[:64], ip=ip, client=client, what="login", outcome="refused",
+                                  why=f"throttled: locked for {left:.1f} s more{note}", t_s=self.sim_time())
             raise e
-        u = self.users.verify(name, password)
+        with self._hashing:
+            u = self.users.verify(name, password)
         if u is None:
             with self.lock:
                 lock = self.throttle.failure(keys, self.clock())
@@ -227,7 +258,9 @@ class Security:
         if left > 0:
             raise self._audited(c, what, _refuse(429, "throttled", f"too many failed attempts: try again in "
                                                                    f"{left:.0f} s", left))
-        if self.users.verify(c.name, old) is None:
+        with self._hashing:
+            ok = self.users.verify(c.name, old) is not None
+        if not ok:
             with self.lock:
                 self.throttle.failure([f"name:{c.name}", f"ip:{c.ip}"], self.clock())
             raise self._audited(c, what, _refuse(403, "login", "old: not your current password"))
@@ -238,7 +271,10 @@ class Security:
             self.users.set_password(c.name, new, must_change=False)
         except UserError as e:
             raise self._audited(c, what, Refused(Refusal(422, "password", f"new {e}"))) from None
-        self.record(c, what, "accepted")
+        # the user's other sessions end (someone who knew the old password is out)
+        others = self.sessions.drop_user(c.name, keep=c.session.id)
+        self._end_sessions(c, others, "password change")
+        self.record(c, what, "accepted", f"{len(others)} other session(s) ended" if others else "")
         c.user = self.users.get(c.name)
         return self.session_body(c)
 

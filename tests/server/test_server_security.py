@@ -59,6 +59,18 @@ def last_id(system) -> int:
     return a[-1]["id"] if a else 0
 
 
+def arm(c, tries: int = 30) -> dict:
+    """Arm as ``c`` (under its lease): on a starved machine the controller may find the plant's
+    state stale for a moment, which refuses an arm; that is not what these tests look at."""
+    for _ in range(tries):
+        r = c.command("POST", "/api/ops", {"op": "arm"})
+        body = r.json()
+        if r.status_code != 200 or body["accepted"] is not False or "no fresh state" not in body["text"]:
+            return body
+        time.sleep(0.3)
+    return body
+
+
 def concrete(path: str) -> str:
     return re.sub(r"\{[^}]+\}", "op2", path)
 
@@ -178,23 +190,21 @@ def test_a_replayed_or_stale_command_is_refused(system):
     system.armed_and_tracking()
     adm = system.admin()
     mark = last_id(system)
-    r = adm.command("POST", "/api/ops", {"op": "arm"}, seq=10_000)
-    assert r.status_code == 200 and r.json()["accepted"] is True, r.text
-    adm.seq = 10_000
-    for seq in (10_000, 9_999):
-        r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=seq)
+    assert arm(adm)["accepted"] is True
+    seq = adm.seq  # the accepted arm's
+    for n in (seq, seq - 1):
+        r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=n)
         assert r.status_code == 409 and r.json()["detail"]["code"] == "replay", r.text
-    r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=10_001, sent_ms=adm.server_ms() - 60_000)
+    r = adm.command("POST", "/api/ops", {"op": "disarm"}, seq=seq + 1, sent_ms=adm.server_ms() - 60_000)
     assert r.status_code == 409 and r.json()["detail"]["code"] == "stale"
     assert "-60" in r.json()["detail"]["reasons"][0]
-    h = adm.headers_for(seq=10_002)
+    h = adm.headers_for(seq=seq + 2)
     del h["X-Seq"]
     r = adm.post("/api/ops", json={"op": "disarm"}, headers=h)
     assert r.status_code == 409 and r.json()["detail"]["reasons"][0].startswith("X-Seq: header missing")
-    adm.seq = 10_002
     time.sleep(0.3)
     assert system.status()["controller_state"] == "armed"  # none of them disarmed it
-    a = audit_after(system, mark, who="admin", what="op ")
+    a = audit_after(system, mark, who="admin", what="op ")[-5:]
     assert [(e["what"], e["outcome"]) for e in a] == [("op arm", "accepted")] + [("op disarm", "refused")] * 4
     assert [e["why"].split(":")[0] for e in a[1:]] == ["replay", "replay", "stale", "headers"]
 
@@ -233,7 +243,7 @@ def hand_over(system, to) -> None:
     r = to.command("POST", "/api/lease/request")
     assert r.status_code == 202 and r.json()["text"] == "asked admin", r.text
     assert adm.command("POST", "/api/lease/answer", {"accept": True}).json()["accepted"] is True
-    assert to.command("POST", "/api/ops", {"op": "arm"}).json()["accepted"] is True  # bound to its lease
+    assert arm(to)["accepted"] is True  # bound to its lease
     system.wait(lambda s: s["controller_state"] == "armed" and s["pilot"]["user"] == to.user, 10.0)
 
 
@@ -453,6 +463,19 @@ def test_admins_manage_users_and_every_change_is_audited(system):
     assert all(p not in text for _, p in system.users.values()) and reset["password"] not in text
 
 
+def test_an_anonymous_flood_cannot_fill_the_audit_log(system):
+    """Runs after the tests that look for anonymous refusals: it empties their allowance."""
+    anon = system.client()
+    mark = last_id(system)
+    for _ in range(60):
+        assert anon.post("/api/ops", json={"op": "arm"}).status_code == 401
+    time.sleep(0.5)
+    anon.post("/api/ops", json={"op": "arm"})
+    lines = audit_after(system, mark, who="", what="POST /api/ops")
+    assert 20 <= len(lines) < 61
+    assert "more anonymous refusals from 127.0.0.1 not logged" in lines[-1]["why"]
+
+
 def test_the_first_start_creates_admin_with_a_one_time_password_that_must_be_changed(tmp_path):
     with ConsoleSystem(tmp_path, users={}, controller=False, viser=False, record=False) as s:
         line = [ln for ln in s.first_lines if "first start" in ln]
@@ -474,8 +497,11 @@ def test_the_first_start_creates_admin_with_a_one_time_password_that_must_be_cha
         assert r.status_code == 422 and "differ" in r.json()["detail"]["reasons"][0]
         r = c.command("POST", "/api/password", {"old": "wrong-old-password", "new": "a-new-admin-pass"})
         assert r.status_code == 403
+        other = s.client()  # a second session of the same user, with the old password
+        assert other.login("admin", pw).status_code == 200
         r = c.command("POST", "/api/password", {"old": pw, "new": "a-new-admin-pass"})
         assert r.status_code == 200 and r.json()["must_change_password"] is False
+        assert other.get("/api/session").status_code == 401  # ended by the change
         assert c.get("/api/status").status_code == 200
         assert "a-new-admin-pass" not in s.users_file.read_text()
         assert s.client().login("admin", pw).status_code == 401  # the one-time password is gone
@@ -517,8 +543,8 @@ def test_a_console_that_dies_leaves_no_robot_armed(tmp_path):
         op.take_lease()
         op.keep_lease()
         s.armed_and_tracking(client=op)
-        r = op.command("POST", "/api/ops", {"op": "arm"})  # (re)bound to this pilot's lease
-        assert r.json()["accepted"] is True and "bound to the pilot stream" in r.json()["text"], r.text
+        r = arm(op)  # (re)bound to this pilot's lease
+        assert r["accepted"] is True and "bound to the pilot stream" in r["text"], r
         got: dict[str, list] = {"telemetry": [], "command": [], "events": []}
         node = BusNode(BusConfig(connect=(f"tcp/127.0.0.1:{s.bus_port}",), listen=("tcp/127.0.0.1:0",)))
         try:

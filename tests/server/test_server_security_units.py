@@ -197,5 +197,68 @@ def test_sessions_end_when_idle_or_too_old_and_with_their_user():
         assert s.get(b.id, float(t)) is b
     assert s.get(b.id, 1001.0) is None  # too old, however busy
     c = s.create("carol", 0.0)
-    assert [x.user for x in s.drop_user("carol")] == ["carol"] and s.get(c.id, 1.0) is None
+    c2 = s.create("carol", 0.0)
+    assert [x.id for x in s.drop_user("carol", keep=c2.id)] == [c.id] and s.get(c2.id, 1.0) is c2
+    assert [x.user for x in s.drop_user("carol")] == ["carol"] and s.get(c2.id, 1.0) is None
     assert s.get("forged", 1.0) is None and s.get(None, 1.0) is None
+
+
+# -- the login path of Security (no web server: the decisions alone) -------------------------
+
+
+def test_at_most_two_password_checks_run_at_once_and_a_locked_login_costs_none(tmp_path):
+    import threading
+
+    from uvms.server.audit import AuditLog
+    from uvms.server.auth import UserStore
+    from uvms.server.security import Refused, Security
+
+    class CountingStore(UserStore):
+        """The real store, counting its argon2 checks in flight."""
+
+        def __init__(self, path):
+            super().__init__(path)
+            self.now = self.peak = self.calls = 0
+            self.mu = threading.Lock()
+
+        def verify(self, name, password):
+            with self.mu:
+                self.now += 1
+                self.calls += 1
+                self.peak = max(self.peak, self.now)
+            try:
+                return super().verify(name, password)
+            finally:
+                with self.mu:
+                    self.now -= 1
+
+    store = CountingStore(tmp_path / "u.toml")
+    store.add("alice", "operator", "alice-pass-123")
+    sec = Security(store, AuditLog(tmp_path / "audit.jsonl"))
+    results = []
+
+    def attempt(i):
+        try:
+            sec.login("alice", "alice-pass-123", f"10.0.0.{i}")
+            results.append(200)
+        except Refused as e:
+            results.append(e.refusal.status)
+
+    threads = [threading.Thread(target=attempt, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert results == [200] * 8 and store.peak <= 2
+    for _ in range(5):  # five failures from one address lock it ...
+        try:
+            sec.login("alice", "wrong-password", "10.0.1.1")
+        except Refused:
+            pass
+    calls = store.calls
+    for _ in range(10):  # ... and a locked address gets 429 without a hash being checked
+        try:
+            sec.login("alice", "alice-pass-123", "10.0.1.1")
+        except Refused as e:
+            assert e.refusal.status == 429 and e.refusal.code == "throttled"
+    assert store.calls == calls
