@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from uvms.bus.messages import Ops
+from uvms.bus.messages import Command, Ops
 from uvms.bus.session import BusConfig, BusNode, free_port
 from uvms.scenario import load_scenario
+from uvms.server.rig import loads_rig_config
+from uvms.server.rig_node import RigNode
 
 from test_bus_processes import Collector, rendezvous, spawn, stop
+from test_rig_loop import ROBOT, THRUSTER_CFG, FakeRig, bus, wait_for
 
 SCENARIO = load_scenario("paper-sim")
 F_MIN, F_MAX = SCENARIO.performance.force_min_N, SCENARIO.performance.force_max_N
@@ -94,3 +97,31 @@ def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
     assert cmds and all(c.mode == "tracking" and c.armed for c in cmds)
     # the force is on its way to f_d = 4 N
     assert f_after[-500:].mean() > 3.0
+
+
+def test_the_rig_adapter_applies_an_armed_approach_command():
+    """The rig adapter passes an armed "approach" Command to the rig like a tracking one (the
+    recovery must drive a real rig too), and zeroes the same effort from a disarmed controller."""
+    cfg = loads_rig_config(THRUSTER_CFG)
+    port = free_port()
+    hub = BusNode(BusConfig.local(port, robot=ROBOT))
+    node = RigNode(cfg, bus(port))
+    rig = FakeRig(port, cfg)
+    obs = BusNode(bus(port))
+    try:
+        cmd = obs.publisher("command")
+        assert cmd.wait_matching(5.0) and rig.wait_matched()
+        tau = (6.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.4)
+        cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="approach", armed=True))
+        assert wait_for(lambda: rig.commands(cfg.topics.joint_efforts))
+        assert any(rig.commands(cfg.topics.thrusters)[-1][1].data)
+        assert list(rig.commands(cfg.topics.joint_efforts)[-1][1].data) == [0.1, 0.2, 0.3, 0.4]
+        assert node.stats.zero_commands == 0
+        cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=1, mode="disarmed", armed=False))
+        assert wait_for(lambda: len(rig.commands(cfg.topics.joint_efforts)) == 2)
+        assert list(rig.commands(cfg.topics.thrusters)[-1][1].data) == [0.0] * 4
+    finally:
+        node.close()
+        rig.close()
+        obs.close()
+        hub.close()
