@@ -253,7 +253,7 @@ class _Gate:
             if scope["type"] == "http":
                 self.sec.gate_http(scope["method"], scope["path"], c, headers, scope.get("scheme", "http"),
                                    _host(conn))
-            elif scope["path"].startswith("/ws/") or scope["path"] == "/viser" or scope["path"].startswith("/viser/"):
+            else:  # every websocket, whatever its path
                 self.sec.gate_ws(scope["path"], c, headers, scope.get("scheme", "ws"), _host(conn))
         except Refused as e:
             if scope["type"] == "http":

@@ -18,6 +18,7 @@ read the audit log and force a takeover.
 from __future__ import annotations
 
 import hmac
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ from .hygiene import CommandGuard, LoginThrottle, Refusal, TokenBucket
 from .lease import LeaseState, Outcome
 
 __all__ = ["Security", "Caller", "Refused", "COOKIE"]
+
+log = logging.getLogger("uvms.server")
 
 COOKIE = "uvms_session"
 _STATE_CHANGING = {"POST", "DELETE", "PUT", "PATCH"}
@@ -102,8 +105,12 @@ class Security:
     def caller(self, sid: str | None, ip: str, client: str = "") -> Caller:
         """The caller of a request carrying cookie ``sid``: a live session of an existing user."""
         s = self.sessions.get(sid, self.clock())
-        u = self.users.get(s.user) if s is not None else None
-        if s is not None and u is None:  # the user was removed meanwhile
+        try:
+            u = self.users.get(s.user) if s is not None else None
+        except UserError:  # the file was broken by hand meanwhile: nobody is let in until it is fixed
+            log.error("users file unreadable: every session refused until it is fixed", exc_info=True)
+            return Caller(None, None, ip, client)
+        if s is not None and u is None:  # the user was removed meanwhile: the session is over
             self.sessions.drop(s.id)
             s = None
         return Caller(s, u, ip, client)
@@ -231,8 +238,12 @@ class Security:
                 self.audit.record(who=name[:64], ip=ip, client=client, what="login", outcome="refused",
                                   why=f"throttled: locked for {left:.1f} s more{note}", t_s=self.sim_time())
             raise e
-        with self._hashing:
-            u = self.users.verify(name, password)
+        try:
+            with self._hashing:
+                u = self.users.verify(name, password)
+        except UserError as e:
+            log.error("login refused: %s", e)
+            raise _refuse(503, "users", "the users file is unreadable: ask an administrator") from None
         if u is None:
             with self.lock:
                 lock = self.throttle.failure(keys, self.clock())

@@ -262,3 +262,29 @@ def test_at_most_two_password_checks_run_at_once_and_a_locked_login_costs_none(t
         except Refused as e:
             assert e.refusal.status == 429 and e.refusal.code == "throttled"
     assert store.calls == calls
+
+
+def test_a_users_file_broken_while_running_lets_nobody_in_and_says_why(tmp_path):
+    from uvms.server.audit import AuditLog
+    from uvms.server.auth import UserStore
+    from uvms.server.security import Refused, Security
+
+    store = UserStore(tmp_path / "u.toml")
+    store.add("alice", "operator", "alice-pass-123")
+    sec = Security(store, AuditLog(tmp_path / "audit.jsonl"))
+    s, _ = sec.login("alice", "alice-pass-123", "10.0.0.1")
+    assert sec.caller(s.id, "10.0.0.1").name == "alice"
+    good = store.path.read_text()
+    store.path.write_text("[users.alice\n")  # a hand edit gone wrong
+    assert sec.caller(s.id, "10.0.0.1").session is None  # refused, not a traceback
+    try:
+        sec.login("alice", "alice-pass-123", "10.0.0.1")
+        raise AssertionError("login passed with a broken users file")
+    except Refused as e:
+        assert e.refusal.status == 503 and "users file" in e.refusal.reason
+    store.path.write_text(good)
+    assert sec.caller(s.id, "10.0.0.1").name == "alice"  # fixed: the session lives on
+    store.remove("alice")
+    assert sec.caller(s.id, "10.0.0.1").session is None
+    store.add("alice", "operator", "alice-pass-456")
+    assert sec.caller(s.id, "10.0.0.1").session is None  # a new alice does not inherit it
