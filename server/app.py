@@ -49,7 +49,7 @@ from .node import CHANNELS, ConsoleBus
 from .paths import path_at, sample_path, target_at
 from .security import COOKIE, Caller, Refused, Security
 
-__all__ = ["create_app", "WEB_DIR"]
+__all__ = ["create_app", "check_guarded", "WEB_DIR"]
 
 log = logging.getLogger("uvms.server")
 
@@ -725,12 +725,19 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
 
     if web_dir.is_dir():
         app.mount("/", StaticFiles(directory=str(web_dir), html=True), name="web")
-    for route in app.routes:  # a state-changing route that forgot its check cannot be served
-        if isinstance(route, APIRoute) and route.methods & {"POST", "DELETE", "PUT", "PATCH"}:
-            if not getattr(route.endpoint, "__uvms_guarded__", False):
-                raise RuntimeError(f"route {route.path} changes state without the security check")
+    check_guarded(app)
     app.add_middleware(_Gate, security=sec)
     return app
+
+
+def check_guarded(app: FastAPI) -> None:
+    """Raise RuntimeError naming a state-changing route whose handler is not marked
+    ``_guarded``: such a route forgot its security check and must not be served."""
+    for route in app.routes:
+        if isinstance(route, APIRoute) and route.methods & {"POST", "DELETE", "PUT", "PATCH"}:
+            if not getattr(route.endpoint, "__uvms_guarded__", False):
+                raise RuntimeError(f"route {sorted(route.methods)} {route.path} changes state without the "
+                                   "security check")
 
 
 def _login_refusal() -> Refusal:

@@ -288,3 +288,27 @@ def test_a_users_file_broken_while_running_lets_nobody_in_and_says_why(tmp_path)
     assert sec.caller(s.id, "10.0.0.1").session is None
     store.add("alice", "operator", "alice-pass-456")
     assert sec.caller(s.id, "10.0.0.1").session is None  # a new alice does not inherit it
+
+
+def test_an_app_with_a_state_changing_route_that_skips_the_check_is_refused():
+    from fastapi import FastAPI
+
+    from uvms.server.app import _guarded, check_guarded
+
+    app = FastAPI()
+
+    @app.post("/api/checked")
+    @_guarded
+    def checked() -> dict:
+        return {}
+
+    check_guarded(app)  # every POST marked: fine
+    for method in ("post", "delete", "put"):
+
+        def forgot() -> dict:
+            return {}
+
+        getattr(app, method)(f"/api/forgot-{method}")(forgot)
+        with pytest.raises(RuntimeError, match=f"/api/forgot-{method} changes state without the security check"):
+            check_guarded(app)
+        app.router.routes.pop()
