@@ -102,18 +102,22 @@ class Client(httpx.Client):
         async def beat() -> None:
             import websockets
 
-            async with websockets.connect(url, additional_headers=self.ws_headers(), max_size=None) as ws:
-                async def drain() -> None:
-                    async for _ in ws:
-                        pass
-
-                reader = asyncio.ensure_future(drain())
+            while not self._beat_stop.is_set():  # a dropped connection is made again, as a page does
                 try:
-                    while not self._beat_stop.is_set():
-                        await ws.send(msg)
-                        await asyncio.sleep(period_s)
-                finally:
-                    reader.cancel()
+                    async with websockets.connect(url, additional_headers=self.ws_headers(), max_size=None) as ws:
+                        async def drain() -> None:
+                            async for _ in ws:
+                                pass
+
+                        reader = asyncio.ensure_future(drain())
+                        try:
+                            while not self._beat_stop.is_set():
+                                await ws.send(msg)
+                                await asyncio.sleep(period_s)
+                        finally:
+                            reader.cancel()
+                except (OSError, websockets.exceptions.WebSocketException):
+                    await asyncio.sleep(0.2)
 
         self._beat = threading.Thread(target=lambda: asyncio.run(beat()), daemon=True, name="heartbeat")
         self._beat.start()
