@@ -349,7 +349,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _cmd_controller(args: argparse.Namespace) -> int:
     from uvms.nodes import run_controller
 
-    return run_controller(_scenario_with_sets(args), _bus_cfg(args), args.arm, args.telemetry_every)
+    return run_controller(_scenario_with_sets(args), _bus_cfg(args), args.arm, args.telemetry_every,
+                          pilot_timeout_s=args.pilot_timeout)
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
@@ -386,6 +387,9 @@ def _add_bus_processes(sub: Any) -> None:
             p.add_argument("--arm", action="store_true", help="arm at start (default: start disarmed)")
             p.add_argument("--telemetry-every", type=_positive_int, default=10, metavar="N",
                            help="publish telemetry every N samples (default 10: 100 Hz at 1 kHz)")
+            p.add_argument("--pilot-timeout", type=_positive_float, default=None, metavar="S",
+                           help="an arm under a pilot lease disarms when no Pilot naming a holder "
+                                "arrived for S seconds (default 1, or $UVMS_PILOT_TIMEOUT_S)")
         add_bus_arguments(p)
         p.set_defaults(handler=handler)
 

@@ -57,14 +57,15 @@ def plant_node(scenario, bus: BusConfig, lockstep: bool, command_timeout_periods
                      true_errors=true_error_function(scenario))
 
 
-def controller_node(scenario, bus: BusConfig, arm: bool, telemetry_every: int = 10):
+def controller_node(scenario, bus: BusConfig, arm: bool, telemetry_every: int = 10,
+                    pilot_timeout_s: float | None = None):
     from uvms.controller.node import ControllerNode
 
     _, vd = robot_description(scenario.robot.preset)
     # the actuator limits are the rig's (here: the preset's thrusters and joints), as offline
     tau_max = controller_tau_max(build_model(preset(scenario.robot.preset)), vd)
     return ControllerNode(scenario.controller_settings(), lambda s: law_from_settings(s, tau_max),
-                          bus, arm=arm, telemetry_every=telemetry_every)
+                          bus, arm=arm, telemetry_every=telemetry_every, pilot_timeout_s=pilot_timeout_s)
 
 
 def console_description(scenario, robot: str = "uvms") -> dict:
@@ -115,8 +116,9 @@ def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float) 
     return 0
 
 
-def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int) -> int:
-    node = controller_node(scenario, bus, arm, telemetry_every)
+def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int,
+                   pilot_timeout_s: float | None = None) -> int:
+    node = controller_node(scenario, bus, arm, telemetry_every, pilot_timeout_s)
     done = threading.Event()
     _stop_on_signals(done.set)
     node.start()

@@ -140,3 +140,21 @@ def test_real_process_bad_file_exits_2_without_a_traceback(bad_file):
 def test_real_process_good_builtin_exits_0():
     proc = subprocess.run([str(UVMS), "scenario", "check", "tank"], capture_output=True, text=True, timeout=60)
     assert (proc.returncode, proc.stdout.strip()) == (0, "ok: tank (robot tank, 60 s, controller hardened)")
+
+
+def test_the_controllers_pilot_timeout_flag_reaches_the_node(capsys):
+    from uvms.bus.session import BusConfig, free_port
+    from uvms.cli import build_parser
+    from uvms.nodes import controller_node
+
+    args = build_parser().parse_args(["controller", "--pilot-timeout", "2.5"])
+    assert args.pilot_timeout == 2.5
+    assert build_parser().parse_args(["controller"]).pilot_timeout is None  # the node's default
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["controller", "--pilot-timeout", "-1"])
+    assert "--pilot-timeout" in capsys.readouterr().err
+    node = controller_node(load_scenario("tank"), BusConfig.local(free_port()), False, 10, args.pilot_timeout)
+    try:
+        assert node.pilot_timeout_s == 2.5
+    finally:
+        node.close()
