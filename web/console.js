@@ -312,6 +312,7 @@ function result(id, kind, text) {
 
 async function op(name) {
   if (!permit(name === "estop" ? "estop" : "pilot")) { result("ops-result", "warn", why(name === "estop" ? "estop" : "pilot")); return null; }
+  result("ops-result", "", `${name}: sending...`);
   const res = await api("POST", "/api/ops", { op: name, by: S.me.user || "browser" }, { urgent: name === "estop" });
   const a = res.data || {};
   if (!res.ok) { result("ops-result", "bad", reasonsOf(res)); if (Session.codeOf(res) === "lease") refreshLease(); }
@@ -410,6 +411,7 @@ function trajBody() {
 
 async function preview() {
   if (!permit("preview")) { result("traj-result", "warn", why("preview")); return null; }
+  result("traj-result", "", "previewing...");
   const res = await api("POST", "/api/reference/preview", trajBody());
   if (!res.ok) { S.previewPts = null; result("traj-result", "bad", reasonsOf(res)); return null; }
   S.previewPts = res.data.points_m;
@@ -420,6 +422,7 @@ async function preview() {
 
 async function sendTraj(body) {
   if (!permit("pilot")) { result("traj-result", "warn", why("pilot")); return null; }
+  result("traj-result", "", "sending...");
   const res = await api("POST", "/api/reference", body || trajBody());
   if (res.ok && res.data.accepted) {
     result("traj-result", "ok", res.data.text);
@@ -655,11 +658,15 @@ function fmtPilot(p) {
   return `${p.user}${p.client === S.me.clientId ? " (you)" : ""}`;
 }
 
+let pilotKey = null;
 function showPilot(p, req) {
   const was = S.holding;
   S.pilot = p;
   S.leaseRequest = req;
   S.holding = !!(p && p.client === S.me.clientId);
+  const key = p ? `${p.user}|${p.role}|${p.client}` : "-";
+  if (key === pilotKey) { showRequest(req); return; }  // (status frames come ten times a second)
+  pilotKey = key;
   $("st-pilot").textContent = fmtPilot(p);
   $("chip-pilot").classList.toggle("up", S.holding);
   $("chip-pilot").classList.toggle("warn", !p);
@@ -668,7 +675,11 @@ function showPilot(p, req) {
   else if (S.holding) who.textContent = `You (${p.user}, ${p.role}) are in control.`;
   else who.textContent = `${p.user} (${p.role}) is in control${p.client && p.user === S.me.user ? " from another page" : ""}.`;
   who.className = `control-who ${S.holding ? "mine" : p ? "other" : "none"}`;
-  if (was && !S.holding) announce("warn", p ? `You are no longer in control: ${p.user} is.` : "You are no longer in control.");
+  if (was && !S.holding) {
+    const text = p ? `You are no longer in control: ${p.user} is.` : "You are no longer in control (the lease ended): Take control to command again.";
+    announce("warn", text);
+    result("control-result", "warn", text);
+  }
   showRequest(req);
   applyRole();
 }

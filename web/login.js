@@ -62,7 +62,7 @@ $("login-form").addEventListener("submit", async (e) => {
   if (res.status === 401) {
     const d = res.data && res.data.detail;
     const why = d && d.reasons && d.reasons.length ? d.reasons.join(" ") : "wrong user name or password";
-    say("login-result", "bad", `${why}. Check both and try again.`);
+    say("login-result", "bad", `${why.charAt(0).toUpperCase()}${why.slice(1).replace(/\.$/, "")}. Check both and try again.`);
   } else say("login-result", "bad", Session.reasonsOf(res));
 });
 

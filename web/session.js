@@ -23,7 +23,7 @@ const Session = (() => {
     lease: "take control first (Take control)",
     "must-change-password": "choose a new password on the login page",
     replay: "a repeated or out-of-order command; try again",
-    stale: "this computer's clock or the link is too far off; reload the page",
+    stale: "the page's estimate of the server's clock was off (now corrected); try again",
     rate: "too many commands at once; wait a moment and try again",
     throttled: "too many failed logins; wait and try again",
   };
@@ -57,19 +57,23 @@ const Session = (() => {
                                  body: body === undefined ? undefined : JSON.stringify(body) });
     const res = await parse(r);
     if (res.status === 401 && opts && opts.onLoggedOut) opts.onLoggedOut(res);
+    if (res.status === 409 && codeOf(res) === "stale" && path !== "/api/session") await load();  // re-estimate the clock
     return res;
   }
 
   // api(method, path, body, {urgent, onLoggedOut}) -> {ok, status, data, headers}
   // GETs go at once; POST/DELETE are queued so that their X-Seq reach the server in order, except
-  // an urgent one (the e-stop), which goes at once and is sent again on a replay refusal.
+  // an urgent one (the e-stop), which goes at once and is sent again on a replay or stale refusal
+// (a stale one re-estimates the server's clock first).
   function api(method, path, body, opts) {
     opts = opts || {};
     if (method === "GET") return send(method, path, body, opts);
     if (opts.urgent) {
       return (async () => {
         let res = await send(method, path, body, opts);
-        for (let k = 0; k < 2 && res.status === 409 && codeOf(res) === "replay"; k++) res = await send(method, path, body, opts);
+        for (let k = 0; k < 2 && res.status === 409 && ["replay", "stale"].includes(codeOf(res)); k++) {
+          res = await send(method, path, body, opts);
+        }
         return res;
       })();
     }
