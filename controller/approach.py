@@ -9,8 +9,12 @@ breach or an e-stop with the tool off the panel, ``arm`` therefore runs this app
   row) is ``v_n = v_max sat((f_target - f) / f_target)``: ``v_max`` (``speed_mps``, a few cm/s)
   while there is no force, slowing down linearly as the force builds up, backing off above
   ``f_target`` (a saturated proportional force loop, no stiffness needed). y, z and the orientation
-  are held where the approach started: ``ydot_r, zdot_r = sat(-k_h (p - p_start), v_max)`` and
-  ``L^T omega_r = -k_h e_o(R_e, R_start)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``;
+  are held where the approach started: ``ydot_r, zdot_r = sat(-k_h (p - p_hold), v_max)`` and
+  ``L^T omega_r = -k_h e_o(R_e, R_start)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``, where
+  ``p_hold`` is the start point kept within ``hold_window_fraction`` of the law's start window around
+  the path reference, ``p_hold = p_d + clip(p_start - p_d, -h M_lower, h M_upper)`` (with the reference's
+  rate fed forward while clipped): a start inside that window is held where it is; one outside (the
+  vehicle drifted along the panel too) is brought back to its edge, so the law can start at contact;
 * **the inner loop** is the hardened PPC's, linearised (as the baselines use it): the task
   velocity resolved by the same weighted inverse and posture task (eq. 18), the arm's compensation
   of the vehicle's measured velocity error, then ``tau = g (zeta_r - zeta) + d_hat + J^T [f n; 0]``
@@ -18,12 +22,14 @@ breach or an e-stop with the tool off the panel, ``arm`` therefore runs this app
   bounded integral ``d_hat`` and the same clamp at ``tau_max``;
 * **contact**: the (filtered) force strictly inside the contact window (:func:`contact_window`:
   the design's (f_min, f_max) and the law's start window (f_d - M_lower, f_d + M_upper), shrunk by
-  ``margin_N`` on each side) for ``dwell_s`` without interruption; the node then re-initialises the
-  law at that sample (new envelopes from the current errors) and hands over;
+  ``margin_N`` on each side) and the y, z errors inside the law's start window with the same
+  fraction of room ((h + 1) / 2 of it), for ``dwell_s`` without interruption; the node then
+  re-initialises the law at that sample (new envelopes from the current errors) and hands over;
 * **guards** (after ``settle_s``, except the force ceiling and non-finite inputs, checked from the
   first sample): distance travelled along the normal > ``max_distance_m``, time > ``max_time_s``,
   force >= f_max, tool speed toward the panel > ``speed_limit_mps``, y/z drift > ``lateral_tolerance_m``,
-  orientation drift (|e_o| against the start) > ``orientation_tolerance``. Any of these stops the
+  orientation drift (|e_o| against the start) > ``orientation_tolerance``; the y/z drift is measured
+  from ``p_hold`` beyond the distance the start had from it. Any of these stops the
   approach: the tool's velocity is damped to zero by the same inner loop (``zeta_r = 0``) until its
   speed is below ``stop_speed_mps`` or ``stop_time_s`` passed, then the outcome is ``failed`` (the
   node disarms and raises an alarm). A non-finite input fails at once with zero effort.
@@ -82,6 +88,8 @@ class ApproachParams:
     lateral_tolerance_m : m, the y/z drift from the start that stops it (default 0.05).
     orientation_tolerance : |e_o| (eq. 8c, ~rad) against the start's orientation that stops it (0.15).
     hold_gain_per_s : 1/s, the y, z and orientation hold (default 1).
+    hold_window_fraction : h in (0, 1): y and z are held at the start, kept within h of the law's
+        start window (-M_lower, M_upper) around the path reference (default 0.5).
     force_filter_hz : Hz, the approach's own force filter (default 10; 0 = none).
     settle_s : s, the speed, distance-independent drift guards start after this (default 0.5): the
         vehicle may still be moving when the approach starts.
@@ -101,6 +109,7 @@ class ApproachParams:
     lateral_tolerance_m: float = 0.05
     orientation_tolerance: float = 0.15
     hold_gain_per_s: float = 1.0
+    hold_window_fraction: float = 0.5
     force_filter_hz: float = 10.0
     settle_s: float = 0.5
     stop_speed_mps: float = 0.005
@@ -122,6 +131,8 @@ class ApproachParams:
                               if self.max_time_s is None else self.max_time_s))
         st("speed_limit_mps", _pos("speed_limit_mps", 2.0 * self.speed_mps if self.speed_limit_mps is None
                                    else self.speed_limit_mps))
+        if not 0.0 < float(self.hold_window_fraction) < 1.0:
+            raise ValueError(f"ApproachParams.hold_window_fraction: must be in (0, 1), got {self.hold_window_fraction!r}")
         if self.speed_limit_mps <= self.speed_mps:
             raise ValueError("ApproachParams.speed_limit_mps: must be > speed_mps")
         for name in ("margin_N", "target_force_N"):
@@ -171,13 +182,14 @@ class ApproachState:
     dwell_since_s: float | None = None
     stop_since_s: float | None = None
     reason: str = ""
+    yz_excess_m: float | None = None  #: m, how far the start was from p_hold (set at the first step)
 
 
 @dataclass(frozen=True)
 class ApproachTelemetry:
     """One approach step. e (6,): the law's errors against the reference (eq. 8, filtered force);
     e_zeta, zeta_r (n,); f_filt_N (N); v_normal_mps: the tool's speed along the normal (+ toward
-    the panel); distance_m: travelled along the normal; window_N: the contact window; phase;
+    the panel); distance_m: travelled along the normal; hold_m: p_hold (y, z), m; window_N: the contact window; phase;
     new_phase: the phase changed at this step (None if not); reason: why."""
 
     t_s: float
@@ -188,6 +200,7 @@ class ApproachTelemetry:
     v_normal_mps: float
     distance_m: float
     window_N: tuple[float, float]
+    hold_m: np.ndarray
     phase: Phase
     new_phase: Phase | None = None
     reason: str = ""
@@ -236,9 +249,11 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     lo, hi = contact_window(P, A, float(ref.f_d_N)) if np.isfinite(ref.f_d_N) else (np.nan, np.nan)
     zn = np.zeros(n)
 
+    hold = np.full(2, np.nan)
+
     def tel(st: ApproachState, e, ez, zr, v_n, dist, new=None):
         return ApproachTelemetry(t if np.isfinite(t) else st.t0_s, e, ez, zr, st.f_filt_N, v_n, dist, (lo, hi),
-                                 st.phase, new, st.reason)
+                                 hold, st.phase, new, st.reason)
 
     if state.phase in ("contact", "failed"):
         return tau_full, tel(state, np.zeros(6), zn, zn, 0.0, 0.0), state
@@ -256,9 +271,21 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     v_tool = J @ zf
     v_n = float(v_tool[0])
     dist = float(p_t[0] - state.p_start_m[0])
-    e_hold = np.r_[p_t[1:] - state.p_start_m[1:], orientation_error(R_e, state.R_start)]
+    # y, z: the start, kept within h of the law's start window around the path reference
+    h = A.hold_window_fraction
+    p_d = np.asarray(ref.p_d_m, dtype=float)
+    off0 = state.p_start_m[1:] - p_d
+    off = np.clip(off0, -h * np.asarray(P.M_lower[1:3]), h * np.asarray(P.M_upper[1:3]))
+    hold = p_d + off
+    ff_yz = np.where(off != off0, np.asarray(ref.pdot_d_mps, dtype=float), 0.0)
+    excess = state.yz_excess_m
+    if excess is None:
+        excess = float(np.max(np.abs(off0 - off)))
+    e_hold = np.r_[p_t[1:] - hold, orientation_error(R_e, state.R_start)]
     e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1],
               orientation_error(R_e, ref.R_world_desired)]
+    room = 0.5 * (1.0 + h)  # the y, z errors the hand-over accepts: (h + 1) / 2 of the start window
+    yz_ok = bool(np.all((e[1:3] > -room * np.asarray(P.M_lower[1:3])) & (e[1:3] < room * np.asarray(P.M_upper[1:3]))))
     elapsed = t - state.t0_s
     phase, reason, new_phase = state.phase, state.reason, None
     dwell, stop_since = state.dwell_since_s, state.stop_since_s
@@ -269,9 +296,9 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
             problem = f"force {f:.3g} N reached the ceiling f_max = {A.force_max_N:g} N"
         elif settled and v_n > A.speed_limit_mps:
             problem = f"tool speed toward the panel {v_n:.3g} m/s above the limit {A.speed_limit_mps:g} m/s"
-        elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m:
+        elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m + excess:
             problem = (f"the tool drifted {1e3 * float(np.max(np.abs(e_hold[:2]))):.0f} mm along the panel "
-                       f"(tolerance {1e3 * A.lateral_tolerance_m:.0f} mm)")
+                       f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
         elif settled and float(np.linalg.norm(e_hold[2:])) > A.orientation_tolerance:
             problem = (f"the tool's orientation drifted |e_o| = {float(np.linalg.norm(e_hold[2:])):.3g} "
                        f"(tolerance {A.orientation_tolerance:g})")
@@ -281,7 +308,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
             problem = f"no contact within {A.max_time_s:g} s"
         if problem is not None:
             phase, reason, new_phase, stop_since, dwell = "stopping", problem, "stopping", t, None
-        elif lo < f < hi:
+        elif lo < f < hi and yz_ok:
             if dwell is None:
                 dwell = t
             if t - dwell >= A.dwell_s - 1e-12:
@@ -294,7 +321,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         if float(np.linalg.norm(v_tool[:3])) < A.stop_speed_mps or t - (stop_since or t) >= A.stop_time_s:
             phase, new_phase = "failed", "failed"
     new_state = ApproachState(state.t0_s, phase, f, zf, p_t, R_e, state.p_start_m, state.R_start, state.d_hat,
-                              state.q_nom, dwell, stop_since, reason)
+                              state.q_nom, dwell, stop_since, reason, excess)
     if phase in ("contact", "failed"):
         return tau_full, tel(new_state, e, zn, zn, v_n, dist, new_phase), new_state
     # --- the task-space reference velocity
@@ -303,7 +330,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     if phase == "moving":
         f_t = A.target_force_N if A.target_force_N is not None else 0.5 * (lo + hi)
         xr[0] = A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
-        xr[1:3] = np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
+        xr[1:3] = ff_yz + np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
         L = L_matrix(R_e, state.R_start)
         try:
             xr[3:] = np.linalg.solve(L.T, -A.hold_gain_per_s * e_hold[2:])

@@ -38,12 +38,14 @@ KIN, _ = robot_description(SCENARIO.robot.preset)
 PERF = SCENARIO.performance
 
 
-def _plant_off_the_panel(gap_m: float, seed: int = 3):
-    """paper-sim's plant with the tool ``gap_m`` in front of the panel (at rest, no contact)."""
+def _plant_off_the_panel(gap_m: float, seed: int = 3, dy_m: float = 0.0):
+    """paper-sim's plant with the tool ``gap_m`` in front of the panel (at rest, no contact), ``dy_m``
+    further along y than the scenario's start."""
     rng = np.random.default_rng(seed)
     plant = plant_from_scenario(SCENARIO, rng)
     p_tool = plant.state0.contact[4:7].copy()
     p_tool[0] = plant.model.params.contact.panel_x_m - gap_m
+    p_tool[1] += dy_m
     st = initial_state(plant.model, p_tool, SCENARIO.initial.vehicle_rpy_rad, SCENARIO.initial.joints_rad,
                        plant.state0.current)
     assert st.contact[0] == 0.0  # no contact at the start
@@ -60,9 +62,9 @@ def _true_errors(plant, st, ref) -> np.ndarray:
     return np.r_[st.contact[0] - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1], e_o]
 
 
-def _run(gap_m: float, A: ApproachParams, track_s: float, max_s: float = 20.0):
+def _run(gap_m: float, A: ApproachParams, track_s: float, max_s: float = 20.0, dy_m: float = 0.0):
     """Approach from ``gap_m`` off the panel, then (at contact) the law for ``track_s``."""
-    plant, st, sst, rng = _plant_off_the_panel(gap_m)
+    plant, st, sst, rng = _plant_off_the_panel(gap_m, dy_m=dy_m)
     law = build_controller(SCENARIO, plant)
     P = law.params
     ref_fn = compile_reference(SCENARIO.reference)
@@ -87,7 +89,7 @@ def _run(gap_m: float, A: ApproachParams, track_s: float, max_s: float = 20.0):
             out.t.append(st.t_s)
             out.x.append(st.contact[4])
             if at.phase == "contact":  # the node's hand-over: the law starts at this sample
-                out.handover, out.reason = st.t_s, at.reason
+                out.handover, out.reason, out.e_handover = st.t_s, at.reason, _true_errors(plant, st, ref)
                 cst = law.init(inp, ref)
                 out.cst0 = cst
                 tau, tel, cst = law.step(cst, inp, ref)
@@ -142,7 +144,7 @@ def test_contact_window_of_table_4():
 
 def test_approach_params_are_checked():
     for bad in ({"speed_mps": 0.0}, {"speed_mps": float("nan")}, {"max_distance_m": -1.0}, {"dwell_s": 0.0},
-                {"speed_limit_mps": 0.01}, {"force_min_N": 5.0, "force_max_N": 5.0}):
+                {"speed_limit_mps": 0.01}, {"force_min_N": 5.0, "force_max_N": 5.0}, {"hold_window_fraction": 1.0}):
         with pytest.raises(ValueError, match="ApproachParams"):
             ApproachParams(**bad)
     A = ApproachParams(speed_mps=0.03, max_distance_m=0.1)
@@ -174,6 +176,16 @@ def test_approach_reaches_contact_below_its_speed_and_the_law_then_holds_its_env
     f_track = np.array([row[1][0] for row in r.rows]) + 4.0
     assert PERF.force_min_N < f_track.min() and f_track.max() < PERF.force_max_N
     assert abs(f_track[-1] - 4.0) < 0.1
+
+
+def test_a_start_far_along_the_path_is_brought_back_inside_the_laws_start_window():
+    """The tool 17 cm off the path in y (the law's start window is 0.2 m, the approach holds y within
+    half of it): the approach moves y back while it approaches, hands over with |e_y| below 3/4 of
+    the window, and the law then holds every envelope for 3 s."""
+    r = _run(0.03, _params(speed_mps=0.03), track_s=3.0, dy_m=0.12)
+    assert r.handover is not None, r.reason
+    assert abs(r.e_handover[1]) < 0.75 * 0.2 and r.cst0.breach is None
+    assert not any(row[4] for row in r.rows) and envelope_violations(_envelope_run(r.rows)) == []
 
 
 @pytest.mark.parametrize("guard, kw, text", [

@@ -231,7 +231,9 @@ def test_a_live_change_while_armed_must_pass_the_design_checks(rig):
     assert refused.params == before  # nothing changed
     ok = ask(**{"performance.force.M_upper": 0.999})
     assert ok.accepted and ok.params["performance.force.M_upper"] == 0.999
-    assert all(c.armed for c in rig.commands_after(rig.n_commands() - 5))
+    n = rig.n_commands()  # still armed after the change (a command computed before the arm may have
+    assert wait_until(lambda: len(rig.commands_after(n)) >= 5, 10.0)  # been the last one so far: wait)
+    assert all(c.armed for c in rig.commands_after(n + 1))
 
 
 def test_a_new_reference_while_armed_must_keep_the_force_band(rig):

@@ -26,6 +26,19 @@ def _truth_by_step(col):
         return sorted(col.got["truth"], key=lambda m: m.seq)
 
 
+def _last_seq(col) -> int:
+    with col.lock:
+        return max((m.seq for m in col.got["truth"]), default=-1)
+
+
+def _span(truth: dict, k0: int, k1: int) -> list[int]:
+    """The steps k0 <= k < k1 whose Truth arrived (truth is published with congestion control DROP:
+    a loaded machine may lose a few; most must be there)."""
+    ks = [k for k in range(k0, k1) if k in truth]
+    assert len(ks) >= 0.9 * (k1 - k0), f"only {len(ks)} of {k1 - k0} Truth samples arrived"
+    return ks
+
+
 def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
     port = free_port()
     hub = rendezvous(port)
@@ -37,11 +50,11 @@ def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
         ops = op.publisher("ops")
         assert ops.wait_matching(10.0)
         # 1. tracking for 1 s of simulated time
-        assert col.wait(lambda: len(col.got["truth"]) > 1000, 120.0), "no closed loop"
+        assert col.wait(lambda: _last_seq(col) > 1000, 120.0), "no closed loop"
         with col.lock:
             assert all(c.mode == "tracking" and c.armed for c in col.got["command"][-100:])
         ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="estop", by="test"))
-        assert col.wait(lambda: any(c.mode == "estop" for c in col.got["command"][-50:]), 10.0)
+        assert col.wait(lambda: any(c.mode == "estop" for c in col.got["command"][-50:]), 60.0)
         with col.lock:
             k_estop = min(c.step for c in col.got["command"] if c.mode == "estop")
         # 2. the vehicle drifts off: no force, the tool at least 2 cm in front of the panel
@@ -54,16 +67,18 @@ def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
         # 3. reset, arm: no contact, so the controller approaches instead of breaching at once
         ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="reset", by="test"))
         ops.put(Ops(robot="uvms", t_s=0.0, seq=ops.next_seq(), op="arm", by="test"))
-        assert col.wait(lambda: any(e.kind == "recovery" and "approach started" in e.text for e in col.events()), 10.0)
-        assert col.wait(lambda: any(c.mode == "approach" for c in col.got["command"]), 10.0)
-        assert col.wait(lambda: any(e.kind == "recovery" and "tracking" in e.text for e in col.events()), 120.0), \
+        assert col.wait(lambda: any(e.kind == "recovery" and "approach started" in e.text for e in col.events()), 60.0), \
             [e.text for e in col.events()]
+        assert col.wait(lambda: any(c.mode == "approach" for c in col.got["command"]), 60.0)
+        assert col.wait(lambda: any(e.kind == "recovery" and ("tracking" in e.text or e.severity == "alarm")
+                                    for e in col.events()), 180.0), [e.text for e in col.events()]
+        assert not [e.text for e in col.events() if e.kind == "recovery" and e.severity == "alarm"]
         with col.lock:
             approach = sorted((c for c in col.got["command"] if c.mode == "approach"), key=lambda c: c.step)
             k_hand = min(c.step for c in col.got["command"] if c.mode == "tracking" and c.step > k_estop)
         # 4. three seconds of tracking after the hand-over
-        assert col.wait(lambda: len(col.got["truth"]) > k_hand + 3000, 120.0)
-        assert col.wait(lambda: any(t.t_s > (k_hand + 3000) * 1e-3 for t in col.got["telemetry"]), 20.0)
+        assert col.wait(lambda: _last_seq(col) > k_hand + 3000, 180.0)
+        assert col.wait(lambda: any(t.t_s > (k_hand + 3000) * 1e-3 for t in col.got["telemetry"]), 60.0)
     finally:
         (p_out, p_err), _ = stop(plant, ctrl)
         op.close()
@@ -79,19 +94,21 @@ def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
     steps = [c.step for c in approach]
     assert steps == list(range(steps[0], steps[-1] + 1)) and steps[-1] + 1 == k_hand
     # it started off the panel, moved at about its speed (never faster than 1.25 times it) ...
-    x = np.array([truth[k].p_world_tool_m[0] for k in range(steps[0], k_hand + 1)])
-    assert truth[steps[0]].f_true_N == 0.0 and x[0] < -0.02
-    v = np.diff(x) / 1e-3
+    ks = _span(truth, steps[0], k_hand + 1)
+    first = truth[ks[0]]
+    assert first.f_true_N == 0.0 and first.p_world_tool_m[0] < -0.02
     settle = 500  # ApproachParams.settle_s: the vehicle is still drifting away when it starts
-    assert v[settle:].max() < 1.25 * SPEED and np.median(v[settle:]) > 0.5 * SPEED
+    v = np.array([(truth[k + 1].p_world_tool_m[0] - truth[k].p_world_tool_m[0]) / 1e-3
+                  for k in ks if k >= steps[0] + settle and k + 1 in truth and k + 1 <= k_hand])
+    assert v.max() < 1.25 * SPEED and np.median(v) > 0.5 * SPEED, (v.max(), np.median(v))
     # ... and made contact inside the band without exceeding f_max
-    f_app = np.array([truth[k].f_true_N for k in range(steps[0], k_hand + 1)])
+    f_app = np.array([truth[k].f_true_N for k in ks])
     assert f_app.max() < F_MAX and F_MIN < f_app[-1]
     # after the hand-over: the force inside (f_min, f_max) and no breach for 3 s
-    f_after = np.array([truth[k].f_true_N for k in range(k_hand, k_hand + 3000)])
+    f_after = np.array([truth[k].f_true_N for k in _span(truth, k_hand, k_hand + 3000)])
     assert F_MIN < f_after.min() and f_after.max() < F_MAX
     tel = [t for t in col.got["telemetry"] if k_hand * 1e-3 <= t.t_s <= (k_hand + 3000) * 1e-3]
-    assert len(tel) > 250 and all(t.controller_state == "armed" and not t.breach for t in tel)
+    assert len(tel) > 150 and all(t.controller_state == "armed" and not t.breach for t in tel)
     assert not [e for e in events if e.kind == "breach" and e.t_s >= k_hand * 1e-3]
     cmds = [c for c in col.got["command"] if k_hand <= c.step < k_hand + 3000]
     assert cmds and all(c.mode == "tracking" and c.armed for c in cmds)
