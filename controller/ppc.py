@@ -594,7 +594,8 @@ def _ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
         s2[_S_MODE] = 1.0
         s2[_S_BT] = t
         s2[_S_BCODE] = code
-        s2[_S_BVAL] = bval
+        # the offending value stays finite in the state (e / rho of a huge finite e overflows)
+        s2[_S_BVAL] = min(max(bval, -1e300), 1e300) if not np.isnan(bval) else 0.0
         out[o_new] = 1.0
     # --- 8. safe behaviour
     if s2[_S_MODE] != 0.0:
