@@ -183,6 +183,9 @@ class ControllerNode:
             ref = self.ref_fn(0.0)
             st = self.law.init(inp, ref)
             self.law.step(st, inp, ref)
+            if self.law.mode in ("paper", "hardened"):  # and the approach's kernels (recovery)
+                A = self._approach()
+                approach_step(self.law.params, A, approach_init(self.law.params, A, inp), inp, ref)
         except Exception:  # warm-up only: the real first step will report any problem
             pass
 
