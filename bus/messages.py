@@ -103,8 +103,8 @@ Vec6 = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
 Vec2 = tuple[Finite, Finite]
 FloatArray = tuple[Finite, ...]
 
-COMMAND_MODES = ("tracking", "breach-safe", "disarmed", "estop")
-CONTROLLER_STATES = ("disarmed", "armed", "estop", "breach-safe")
+COMMAND_MODES = ("tracking", "breach-safe", "disarmed", "estop", "approach")
+CONTROLLER_STATES = ("disarmed", "armed", "estop", "breach-safe", "approach")
 OPS = ("arm", "disarm", "estop", "reset", "pause", "resume")
 SEVERITIES = ("info", "warning", "alarm")
 

@@ -136,7 +136,7 @@ def test_message_kind_tag():
     ("robot", 7, "robot: expected str, got int"),
     ("armed", 1, "armed: expected bool, got int"),
     ("tau", "0000000000", "tau: expected array, got str"),
-    ("mode", "cruise", "mode: invalid value 'cruise' (expected one of 'breach-safe', 'disarmed', 'estop', 'tracking')"),
+    ("mode", "cruise", "mode: invalid value 'cruise' (expected one of 'approach', 'breach-safe', 'disarmed', 'estop', 'tracking')"),
 ])
 def test_wrong_types(field, value, reason):
     e = reject(with_(command(), **{field: value}))

@@ -204,7 +204,10 @@ class ConsoleSystem:
         cmd = [sys.executable, "-m", "uvms.server", "--description", str(desc), "--port", str(self.http_port),
                "--recordings", str(self.recordings), "--listen", ep, "--connect", ep,
                "--users", str(self.users_file), "--audit", str(self.audit_file), "--lease-s", repr(self.lease_s),
-               *self.extra]
+               # the shipped --nice 10 yields the CPU to the control loop; on a test machine
+               # saturated by the suite and a browser it starves the console for seconds, and the
+               # tests watch the console's behaviour, not its priority
+               "--nice", "0", *self.extra]
         if not self.viser:
             cmd.append("--no-3d")
         if not self.record:

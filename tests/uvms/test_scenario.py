@@ -270,7 +270,7 @@ def test_unknown_keys_are_rejected_with_their_full_path(text, path, allowed):
         ('[initial]\nvehicle_rpy_rad = [0, "a", 0]', 'initial.vehicle_rpy_rad[1]: expected a number, got string "a"'),
         ('[controller]\nmode = "fast"', 'controller.mode: must be one of "hardened", "paper", "baseline-pi", "baseline-impedance", got string "fast"'),
         ('[controller]\ngains = "manual"', 'controller.gains: expected "auto" or a table'),
-        ('[reference.path]\ntype = "circle"', 'reference.path.type: must be one of "sine", "line", "waypoints", got string "circle"'),
+        ('[reference.path]\ntype = "spiral"', 'reference.path.type: must be one of "sine", "line", "waypoints", "circle", got string "spiral"'),
         ("[performance]\nvelocity = { rho0 = true }", 'performance.velocity.rho0: expected "auto", a number > 0 or an array'),
         ('[reference.path]\ntype = "waypoints"', "reference.path.points_m: missing required key"),
         ("[reference.path]\ntype = \"waypoints\"\npoints_m = [[0, 0], [1]]", "reference.path.points_m[1]: expected an array of 2 numbers, got 1 item"),
