@@ -269,3 +269,66 @@ def test_the_supervisor_goes_to_approach_without_contact_and_back():
     armed = on_approach_outcome(leased, "contact", "contact: force 0.6 N")
     assert armed.state == "armed" and armed.lease == "L-1" and armed.holder == "alice"
     assert on_approach_outcome(Supervisor(), "contact", "x") == Supervisor()  # not approaching: unchanged
+
+
+def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the_path():
+    """The tank (4-DoF vehicle, passive roll and pitch): tracking, an e-stop at 1 s (the plant's own
+    safe effort: no thrust, joints braked), the tool pushed off the panel and, with no thrust holding
+    its depth, more than its 0.1 m position window off the path in z; the approach brings z back
+    within the hold window while it approaches, and the law re-initialised at contact holds every
+    true error inside its envelope for 4 s."""
+    from uvms.sim.node import safe_command
+
+    s = load_scenario("tank")
+    kin, _ = robot_description(s.robot.preset)
+    rng = np.random.default_rng(s.seed)
+    plant = plant_from_scenario(s, rng)
+    law = build_controller(s, plant)
+    P = law.params
+    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
+    ref_fn = compile_reference(s.reference)
+    st, sst, dt = plant.state0, plant.sensor_state0, plant.control_period_s
+    mode, cst, ast, e_start, rows = "track", None, None, None, []
+    for k in range(int(round(14.0 / dt))):
+        true = true_signals(plant.model, st)
+        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
+        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
+                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        ref = ref_fn(st.t_s)
+        if mode == "track":
+            if cst is None:
+                cst = law.init(inp, ref)
+            tau, tel, cst = law.step(cst, inp, ref)
+            assert not tel.breach
+            if st.t_s >= 1.0:
+                mode = "estop"
+        elif mode == "estop":
+            tau = safe_command(plant, st.x)
+            if st.contact[0] == 0.0 and st.contact[4] < -0.02:  # 2 cm in front of the panel
+                mode = "approach"
+                e_start = np.r_[0.0, st.contact[5:7] - ref.p_d_m]
+                assert abs(e_start[2]) > P.M_upper[2]  # the law could not start here (|e_z| > 0.1 m)
+        elif mode == "approach":
+            if ast is None:
+                ast = approach_init(P, A, inp)
+            tau, at, ast = approach_step(P, A, ast, inp, ref)
+            assert at.phase in ("moving", "contact"), at.reason
+            assert st.contact[0] < s.performance.force_max_N
+            if at.phase == "contact":
+                cst = law.init(inp, ref)
+                assert cst.breach is None
+                tau, tel, cst = law.step(cst, inp, ref)
+                mode, t_hand = "tracking", st.t_s
+        else:
+            tau, tel, cst = law.step(cst, inp, ref)
+            rho = np.asarray(tel.rho)
+            e = np.r_[st.contact[0] - ref.f_d_N, st.contact[5:7] - ref.p_d_m,
+                      orientation_error(quat_to_rot(st.x[3:7]) @ tool_pose_body(kin, st.x[7:7 + plant.model.n_joints])[1],
+                                        ref.R_world_desired)]
+            rows.append((st.t_s, e, -P.M_lower * rho, P.M_upper * rho, tel.breach))
+            if st.t_s >= t_hand + 4.0:
+                break
+        st = plant_step(plant.model, st, np.asarray(tau, dtype=float), plant.step, plant.current, rng)
+    assert mode == "tracking" and e_start is not None
+    assert rows and rows[-1][0] >= t_hand + 4.0 - 1e-9
+    assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []
