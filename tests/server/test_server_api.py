@@ -141,19 +141,26 @@ def test_a_new_trajectory_moves_the_target_then_the_tool(system):
 
 def test_a_circle_from_the_tool_starts_at_the_tool(system):
     c = system.admin()
-    tool = np.array(frames(system, 0.3)[-1]["tool"])
-    body = {"path": {"type": "circle", "radius_m": 0.02, "period_s": 20.0, "phase_rad": float(np.pi / 2),
-                     "ramp_s": 2.0}, "from_tool": True}
-    pre = c.command("POST", "/api/reference/preview", body)
-    assert pre.status_code == 200, pre.text
-    pts = np.array(pre.json()["points_m"])
-    # the first point is the tool (it moves a little between the frame and the request)
-    assert np.allclose(pts[0], tool[1:3], atol=2e-3), (pts[0], tool)
-    centre = pts[0] - 0.02 * np.array([0.0, 1.0])
-    assert np.allclose(np.linalg.norm(pts - centre, axis=1), 0.02, atol=1e-6)
-    bad = c.command("POST", "/api/reference/preview", {"path": {"type": "circle", "radius_m": "big"},
-                                                       "from_tool": True})
-    assert bad.status_code == 422 and "radius_m" in bad.json()["detail"]["reasons"][0]
+    system.ensure_lease(c)
+    # the simulator paused: the tool stands still between the frame and the request (on a loaded
+    # machine that gap is long enough for the tool to move millimetres)
+    assert c.command("POST", "/api/ops", {"op": "pause"}).status_code == 200
+    try:
+        frames(system, 0.5)
+        tool = np.array(frames(system, 0.3)[-1]["tool"])
+        body = {"path": {"type": "circle", "radius_m": 0.02, "period_s": 20.0, "phase_rad": float(np.pi / 2),
+                         "ramp_s": 2.0}, "from_tool": True}
+        pre = c.command("POST", "/api/reference/preview", body)
+        assert pre.status_code == 200, pre.text
+        pts = np.array(pre.json()["points_m"])
+        assert np.allclose(pts[0], tool[1:3], atol=1e-6), (pts[0], tool)  # the first point is the tool
+        centre = pts[0] - 0.02 * np.array([0.0, 1.0])  # phase pi/2: the centre below the tool
+        assert np.allclose(np.linalg.norm(pts - centre, axis=1), 0.02, atol=1e-6)
+        bad = c.command("POST", "/api/reference/preview", {"path": {"type": "circle", "radius_m": "big"},
+                                                           "from_tool": True})
+        assert bad.status_code == 422 and "radius_m" in bad.json()["detail"]["reasons"][0]
+    finally:
+        assert c.command("POST", "/api/ops", {"op": "resume"}).status_code == 200
 
 
 def test_telemetry_reaches_every_client_at_30_hz_even_with_a_stalled_one(system):
