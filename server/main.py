@@ -109,8 +109,13 @@ class _Server:
                 if threading.current_thread() is not threading.main_thread():
                     yield
                     return
-                old = {s: signal.signal(s, lambda sig, frame: self.handle_exit(sig, frame))
-                       for s in (signal.SIGINT, signal.SIGTERM)}
+                def stop(sig, frame) -> None:
+                    # never uvicorn's forced exit on a second signal: a Ctrl-C reaches this
+                    # process twice (from the terminal's process group and from `uvms up`), and
+                    # a forced exit cancels the shutdown half-way (a traceback, an open recording)
+                    self.should_exit = True
+
+                old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
                 try:
                     yield
                 finally:

@@ -1,0 +1,49 @@
+"""A Ctrl-C reaches the console twice (the terminal signals the whole process group, and `uvms up`
+forwards it): the server still shuts down cleanly, exit status 0 and no traceback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+
+from uvms.bus.session import free_port
+from uvms.nodes import console_description
+from uvms.scenario import load_scenario
+
+
+def test_two_interrupts_stop_the_console_cleanly(tmp_path):
+    desc = tmp_path / "description.json"
+    desc.write_text(json.dumps(console_description(load_scenario("tank"))))
+    port, bus = free_port(), free_port()
+    ep = f"tcp/127.0.0.1:{bus}"
+    env = dict(os.environ, PYTHONUNBUFFERED="1", XDG_CONFIG_HOME=str(tmp_path / "cfg"))
+    p = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", str(desc), "--port", str(port),
+                          "--recordings", str(tmp_path / "rec"), "--listen", ep, "--connect", ep, "--nice", "0"],
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/api/session", timeout=2).status_code == 401:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        else:
+            raise AssertionError("the console did not come up")
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err and "CancelledError" not in err, err
+    assert "uvms console: http://" in out
