@@ -45,7 +45,8 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
 
     def armed() -> bool:
         tel = console.telemetry
-        return tel is not None and tel.controller_state in ("armed", "breach-safe")
+        # every state in which the controller sends effort (approach: the recovery move)
+        return tel is not None and tel.controller_state in ("armed", "breach-safe", "approach")
 
     sec = Security(users, audit, lease_s=lease_s, secure_cookies=secure_cookies, allowed_origins=allowed_origins,
                    sim_time=console.sim_time, armed=armed, on_lease_change=console.pilot_changed,
