@@ -10,6 +10,7 @@ state-changing request needs (docs/security.md)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import queue
@@ -386,3 +387,18 @@ def pid_alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def started_system(workdir: Path, **kw):
+    """A started :class:`ConsoleSystem` (``kw`` as its constructor's); on exit it is stopped and
+    none of its processes may be left alive (a test module's fixture yields it)."""
+    s = ConsoleSystem(workdir, **kw)
+    s.start()
+    try:
+        yield s
+    finally:
+        pids = s.pids()
+        s.stop()
+        time.sleep(0.2)
+        assert not [p for p in pids if pid_alive(p)], "a process survived the system"

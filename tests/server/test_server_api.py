@@ -20,20 +20,13 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from console_helpers import ConsoleSystem, pid_alive  # noqa: E402
+from console_helpers import started_system  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    s = ConsoleSystem(tmp_path_factory.mktemp("console"), scenario="tank", viser=True, record=True)
-    s.start()
-    try:
+    with started_system(tmp_path_factory.mktemp("console"), scenario="tank", viser=True, record=True) as s:
         yield s
-    finally:
-        pids = s.pids()
-        s.stop()
-        time.sleep(0.2)
-        assert not [p for p in pids if pid_alive(p)], "a process survived the system"
 
 
 async def _frames(url: str, seconds: float, name: str = "", headers: dict | None = None) -> list[dict]:

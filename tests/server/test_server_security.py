@@ -23,23 +23,16 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from console_helpers import ConsoleSystem, pid_alive  # noqa: E402
+from console_helpers import ConsoleSystem, started_system  # noqa: E402
 
 LEASE_S = 1.5
 
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    s = ConsoleSystem(tmp_path_factory.mktemp("security"), scenario="tank", viser=True, record=False,
-                      lease_s=LEASE_S)
-    s.start()
-    try:
+    with started_system(tmp_path_factory.mktemp("security"), scenario="tank", viser=True, record=False,
+                      lease_s=LEASE_S) as s:
         yield s
-    finally:
-        pids = s.pids()
-        s.stop()
-        time.sleep(0.2)
-        assert not [p for p in pids if pid_alive(p)], "a process survived the system"
 
 
 def audit_after(system, mark: int, **match) -> list[dict]:
