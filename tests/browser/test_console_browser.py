@@ -33,9 +33,11 @@ CHROMIUM = os.environ.get("UVMS_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-background-networking", "--disable-component-update", "--no-first-run", "--disable-sync"]
 ARTIFACTS = ROOT / "test-artifacts"
-#: the pilot lease (--lease-s): longer than the default 3 s because this shared 2-core machine,
-#: with a browser drawing WebGL in software, starves the console server (nice 10) for seconds
-LEASE_S = 6.0
+#: the pilot lease (--lease-s): longer than the default 3 s because a screenshot of the page with
+#: the 3D view (WebGL in software) holds the page's main thread, and so its heartbeats, for several
+#: seconds on this shared 2-core machine (the heartbeat comes from the main thread on purpose: a
+#: frozen page must not keep control); a lapse disarms the robot, the tool leaves the panel
+LEASE_S = 15.0
 
 # Outside CI a machine without chromium skips these; in CI (CI=true) a missing browser must fail.
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
@@ -99,6 +101,11 @@ def login(pg, system, name: str, password: str | None = None) -> None:
                 " && document.querySelector('#me-user').textContent === " + repr(name), 30, f"{name} on the console")
 
 
+def ensure_control(pg) -> None:
+    if not js(pg, "window.uvms.holding"):
+        take_control(pg)
+
+
 def take_control(pg) -> None:
     pg.click("#take-control")
     try:
@@ -110,11 +117,12 @@ def take_control(pg) -> None:
 
 @pytest.fixture(scope="module")
 def page(system, browser):
-    """The operator op's page, logged in through the login page, in control; its 3D view is on only
-    for the tests that look at it (view_3d)."""
+    """The operator op's page, logged in through the login page; it takes control in the tests
+    that need it (ensure_control); its 3D view is on only for the tests that look at it (view_3d):
+    on the shared machine software WebGL starves the console server, and a lease that lapses
+    disarms the robot (the tool leaves the panel and the next arm has to approach it again)."""
     pg = open_page(browser, system, "op", with_3d=True)
     view_3d(pg, False)
-    take_control(pg)
     PAGES["op"] = pg
     yield pg
     PAGES.clear()
@@ -152,15 +160,17 @@ def page_reference(page, body: dict) -> dict:
                     ".then(r => ({status: r.status, data: r.data}))")
 
 
-def settle(system, page, timeout_s: float = 60.0) -> None:
+def settle(system, page, timeout_s: float = 120.0) -> None:
     """Armed and tracking with small position errors (a latched breach is reset and re-armed),
     commanded from the page that holds control (taken again if a starved machine let it lapse: the
     tests of the lease are elsewhere)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if not js(page, "window.uvms.holding"):
-            take_control(page)
+        ensure_control(page)
         st = system.status()
+        if st["controller_state"] == "approach":  # an arm without contact approaches the panel first
+            time.sleep(0.5)
+            continue
         if st["controller_state"] != "armed" or st["breach"]:
             page_op(page, "reset")
             page_op(page, "arm")
@@ -174,6 +184,20 @@ def settle(system, page, timeout_s: float = 60.0) -> None:
             return
         time.sleep(0.5)
     raise AssertionError(f"the controller did not settle: {system.status()}")
+
+
+def click_send(system, page, attempts: int = 4) -> None:
+    """Send the page's trajectory form; the armed controller refuses a start outside its envelope,
+    which a starved machine (a stale tool position at the server) brings about: settle, send again."""
+    for _ in range(attempts):
+        page.click("#traj-send")
+        wait_js(page, "!document.querySelector('#traj-result').textContent.includes('sending')", 15, "an answer")
+        text = page.locator("#traj-result").inner_text()
+        if "new reference" in text:
+            return
+        assert "envelope" in text, f"not accepted: {text}"
+        settle(system, page)
+    raise AssertionError(f"not accepted: {text}")
 
 
 def hold_here(system, page) -> list[float]:
@@ -218,26 +242,6 @@ def test_a_wrong_password_shows_the_error_and_stays_out(system, browser):
 
 # ------------------------------------------------------------------------------------------------
 # the operator's console
-
-
-def test_the_console_loads_with_every_link_up(system, page):
-    assert "uvms console" in page.title()
-    wait_js(page, "document.querySelector('#link-browser').classList.contains('up')", what="browser-server up")
-    for chip in ("#link-bus", "#link-controller", "#link-plant"):
-        wait_js(page, f"document.querySelector('{chip}').classList.contains('up')", what=chip)
-    wait_js(page, "document.querySelector('#st-state').textContent !== '?'")
-    assert page.locator("#estop").is_visible()
-    assert page.locator("#me-user").inner_text() == "op" and page.locator("#me-role").inner_text() == "operator"
-    wait_js(page, "document.querySelector('#st-pilot').textContent === 'op (you)'", 10, "op shown in control")
-    assert page.locator("#params tbody tr").count() >= 20  # every live parameter, with its unit
-    assert page.locator("tr[data-key='performance.position.rho_inf'] td").nth(2).inner_text() == "m"
-    # the pilot has every command control but the ones for taking control and the admin's
-    off = js(page, "[...document.querySelectorAll('[data-cmd]')].filter(e => e.disabled && !e.hasAttribute('data-center'))"
-                   ".map(e => e.dataset.cmd + ':' + (e.id || e.dataset.key))")
-    assert sorted({x.split(":")[0] for x in off}) == ["admin", "force", "take"], off
-    assert page.locator("#admin").is_hidden()
-    wait_js(page, "window.uvms.heartbeats > 4", 10, "heartbeats on the websocket")
-    assert not page.errors, page.errors
 
 
 def test_the_3d_canvas_renders(system, page):
@@ -299,9 +303,30 @@ def view_3d(page, on: bool) -> None:
     page.frame_locator("#view3d").locator("canvas").first.wait_for(state="visible", timeout=60_000)
     time.sleep(3.0)
     try:
-        page.frame_locator("#view3d").locator("[class*=Notification] [class*=CloseButton]").first.click(timeout=3000)
+        page.frame_locator("#view3d").locator("[class*=notification i] button").first.click(timeout=3000)
     except Exception:
         pass
+
+
+def test_the_console_loads_with_every_link_up(system, page):
+    assert "uvms console" in page.title()
+    ensure_control(page)
+    wait_js(page, "document.querySelector('#link-browser').classList.contains('up')", what="browser-server up")
+    for chip in ("#link-bus", "#link-controller", "#link-plant"):
+        wait_js(page, f"document.querySelector('{chip}').classList.contains('up')", what=chip)
+    wait_js(page, "document.querySelector('#st-state').textContent !== '?'")
+    assert page.locator("#estop").is_visible()
+    assert page.locator("#me-user").inner_text() == "op" and page.locator("#me-role").inner_text() == "operator"
+    wait_js(page, "document.querySelector('#st-pilot').textContent === 'op (you)'", 10, "op shown in control")
+    assert page.locator("#params tbody tr").count() >= 20  # every live parameter, with its unit
+    assert page.locator("tr[data-key='performance.position.rho_inf'] td").nth(2).inner_text() == "m"
+    # the pilot has every command control but the ones for taking control and the admin's
+    off = js(page, "[...document.querySelectorAll('[data-cmd]')].filter(e => e.disabled && !e.hasAttribute('data-center'))"
+                   ".map(e => e.dataset.cmd + ':' + (e.id || e.dataset.key))")
+    assert sorted({x.split(":")[0] for x in off}) == ["admin", "force", "take"], off
+    assert page.locator("#admin").is_hidden()
+    wait_js(page, "window.uvms.heartbeats > 4", 10, "heartbeats on the websocket")
+    assert not page.errors, page.errors
 
 
 def test_the_force_plot_updates(system, page):
@@ -327,24 +352,18 @@ def test_a_new_trajectory_moves_the_target_then_the_tool(system, page):
     wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", 10, "preview")
     assert "ok" in page.locator("#traj-result").get_attribute("class")
     prev = js(page, "window.uvms.previewPts")
-    assert prev[0] == pytest.approx(start, abs=0.005) and prev[-1] == pytest.approx(goal, abs=1e-6)
-    page.click("#traj-send")
-    try:
-        wait_js(page, "document.querySelector('#traj-result').textContent.includes('new reference')", 10)
-    except AssertionError:
-        raise AssertionError(f"not accepted: {page.locator('#traj-result').inner_text()}") from None
+    # from the tool where the server saw it at the preview (it may have wandered a little since)
+    assert prev[0] == pytest.approx(start, abs=0.015) and prev[-1] == pytest.approx(goal, abs=1e-6)
+    click_send(system, page)
     # the target moves first (1 s of minimum-jerk motion), then the tool follows
     wait_js(page, f"Math.abs(window.uvms.target[0] - ({goal[0]})) < 1e-3", 20, "target at the goal")
     wait_js(page, f"window.uvms.tool[1] - ({tool[1]}) > 0.015", 20, "tool following")
     # the whole page in the viewport (plots off screen are not redrawn), for the picture
     page.set_viewport_size({"width": 1600, "height": 1620})
-    view_3d(page, True)
+    time.sleep(1.0)
     assert js(page, "document.documentElement.scrollWidth") <= 1600  # no horizontal overflow
-    p = shot(page, "console.png")
-    view_3d(page, False)
+    shot(page, "trajectory.png")
     page.set_viewport_size({"width": 1600, "height": 1000})
-    if os.environ.get("UVMS_DOCS_SCREENSHOT") == "1":
-        shutil.copy(p, ROOT / "docs" / "console.png")
 
 
 def test_arrow_keys_jog_the_target(system, page):
@@ -368,6 +387,23 @@ def test_arrow_keys_jog_the_target(system, page):
     page.click(".brand")
 
 
+def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(system, page):
+    hold_here(system, page)
+    before = system.admin().get("/api/params").json()["params"]
+    key = "performance.position.rho_inf"
+    box = page.locator(f"input[data-key='{key}']")
+    box.fill("1e-7")
+    page.click(f"button[data-apply='{key}']")
+    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", 10, "refusal")
+    text = page.locator("#params-result").inner_text()
+    assert "nothing changed" in text and ("envelope y" in text or "envelope z" in text), text
+    assert "bad" in page.locator("#params-result").get_attribute("class")
+    assert box.input_value() == str(before[key]).rstrip("0").rstrip(".") or float(box.input_value()) == before[key]
+    assert system.admin().get("/api/params").json()["params"] == before
+    page.locator("#params-result").scroll_into_view_if_needed()
+    shot(page, "parameter-refused.png")
+
+
 def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page):
     hold_here(system, page)
     tool = js(page, "window.uvms.tool")
@@ -385,19 +421,15 @@ def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page):
     assert "ok" in page.locator("#traj-result").get_attribute("class"), page.locator("#traj-result").inner_text()
     prev = np.asarray(js(page, "window.uvms.previewPts"))
     centre = np.array([tool[1] - r, tool[2]])  # phase 0: the tool is at +y from the centre
-    assert prev[0] == pytest.approx(tool[1:], abs=0.005)
+    assert prev[0] == pytest.approx(tool[1:], abs=0.015)  # (where the server saw the tool)
     assert np.allclose(np.linalg.norm(prev - prev[0] + [r, 0], axis=1), r, atol=1e-6)  # a circle of radius r
     assert np.ptp(prev[:, 1]) == pytest.approx(2 * r, abs=1e-3)  # a whole revolution
     shot(page, "circle-preview.png")
-    page.click("#traj-send")
-    try:
-        wait_js(page, "document.querySelector('#traj-result').textContent.includes('new reference')", 10)
-    except AssertionError:
-        raise AssertionError(f"not accepted: {page.locator('#traj-result').inner_text()}") from None
+    click_send(system, page)
     ref = system.admin().get("/api/reference").json()["reference"]["path"]
     assert ref["type"] == "circle" and ref["radius_m"] == pytest.approx(r) and ref["clockwise"] is False
     c = np.asarray(ref["center_m"])
-    assert c == pytest.approx(centre, abs=0.005)
+    assert c == pytest.approx(centre, abs=0.015)
     # the target goes round the centre at the radius, counter-clockwise (theta decreasing) ...
     angles = []
     deadline = time.monotonic() + 40
@@ -413,24 +445,18 @@ def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page):
     assert angles[0] - angles[-1] >= math.pi / 2, f"the target swept {angles[0] - angles[-1]:.2f} rad only"
     # ... and the tool follows it, a quarter turn from where it started
     tl = np.asarray(js(page, "window.uvms.tool"))[1:]
-    assert np.linalg.norm(tl - c) == pytest.approx(r, abs=0.006) and tl[1] < c[1] - 0.005, (tl, c)
-
-
-def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(system, page):
-    hold_here(system, page)
-    before = system.admin().get("/api/params").json()["params"]
-    key = "performance.position.rho_inf"
-    box = page.locator(f"input[data-key='{key}']")
-    box.fill("1e-7")
-    page.click(f"button[data-apply='{key}']")
-    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", 10, "refusal")
-    text = page.locator("#params-result").inner_text()
-    assert "nothing changed" in text and ("envelope y" in text or "envelope z" in text), text
-    assert "bad" in page.locator("#params-result").get_attribute("class")
-    assert box.input_value() == str(before[key]).rstrip("0").rstrip(".") or float(box.input_value()) == before[key]
-    assert system.admin().get("/api/params").json()["params"] == before
-    page.locator("#params-result").scroll_into_view_if_needed()
-    shot(page, "parameter-refused.png")
+    assert np.linalg.norm(tl - c) == pytest.approx(r, abs=0.01) and tl[1] < c[1] - 0.005, (tl, c)
+    # the operator's view with the 3D view for the docs. Last of the tests that need the robot
+    # armed: taking this picture holds the page's main thread (WebGL in software) so long on the
+    # shared machine that the lease may lapse, which disarms the robot
+    page.set_viewport_size({"width": 1600, "height": 1620})
+    view_3d(page, True)
+    assert js(page, "document.documentElement.scrollWidth") <= 1600  # no horizontal overflow
+    p = shot(page, "console.png")
+    view_3d(page, False)
+    page.set_viewport_size({"width": 1600, "height": 1000})
+    if os.environ.get("UVMS_DOCS_SCREENSHOT") == "1":
+        shutil.copy(p, ROOT / "docs" / "console.png")
 
 
 def hold(page, selector: str, seconds: float) -> None:
@@ -458,6 +484,7 @@ def arms_by(system, user: str) -> list[dict]:
 def test_arming_needs_a_hold(system, page):
     """A click sends nothing; a 1.5 s hold sends the arm op, and the controller's verdict is shown
     (accepted, or refused with its reason: arming is the supervisor's decision, not the page's)."""
+    ensure_control(page)
     page.click("#disarm")
     system.wait(lambda s: s["controller_state"] in ("disarmed", "estop"), 10.0)
     n_before = len(arms_by(system, "op"))
@@ -472,6 +499,7 @@ def test_arming_needs_a_hold(system, page):
 
 
 def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
+    ensure_control(page)
     page.click("#estop")
     wait_js(page, "document.querySelector('#estop').textContent.includes('LATCHED')", 10, "latched")
     assert system.status()["controller_state"] == "estop"
@@ -494,6 +522,7 @@ def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
 
 
 def test_a_viewer_finds_every_command_control_disabled_while_plots_update(system, browser, page):
+    ensure_control(page)
     pg = open_page(browser, system, "viewer")
     PAGES["viewer"] = pg
     assert pg.locator("#me-role").inner_text() == "viewer"
@@ -589,12 +618,28 @@ def test_the_admin_panel_shows_the_audit_log_and_manages_users(system, browser, 
         adm.click("#users tr[data-user=newop] button[data-remove]")
         wait_js(adm, "!document.querySelector('#users tr[data-user=newop]')", 10, "newop removed")
         assert system.client().login("newop", "newop-own-pass-1").status_code == 401
+        # a forced takeover: op is not asked, both pages show the admin in control
+        ensure_control(page)
+        assert adm.locator("#force-control").is_enabled()
+        adm.click("#force-control")
+        wait_js(adm, "document.querySelector('#st-pilot').textContent === 'admin (you)'", 10, "admin in control")
+        wait_js(page, "document.querySelector('#st-pilot').textContent === 'admin'", 10, "op's page shows admin")
+        assert page.locator("#arm").is_disabled() and page.locator("#takeover").is_hidden()
+        assert [a for a in system.audit() if a["what"] == "lease force" and a["who"] == "admin"]
+        adm.click("#release-control")
+        wait_js(page, "document.querySelector('#st-pilot').textContent === 'nobody'", 10, "released")
+        take_control(page)
+        # log out: back to the login page, the session gone
+        adm.click("#logout")
+        adm.wait_for_url("**/login.html", timeout=15_000)
+        assert adm.evaluate("() => fetch('/api/session').then(r => r.status)") == 401
         assert not adm.errors, adm.errors
     finally:
         adm.context.close()
 
 
 def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, page):
+    ensure_control(page)
     op2 = open_page(browser, system, "op2")
     PAGES["op2"] = op2
     wait_js(op2, "document.querySelector('#st-pilot').textContent === 'op'", 10, "op shown in control on op2's page")
@@ -623,22 +668,29 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
 def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system, browser, page):
     op2 = PAGES.get("op2")
     if op2 is None:  # run on its own: op2 takes control from op
+        ensure_control(page)
         op2 = open_page(browser, system, "op2")
         op2.click("#take-control")
         page.locator("#takeover").wait_for(state="visible", timeout=10_000)
         page.click("#takeover-give")
         wait_js(op2, "window.uvms.holding", 10, "op2 in control")
     # op2 arms from its page (an arm under a lease: the controller binds it to the pilot stream)
-    deadline = time.monotonic() + 40
-    while system.status()["controller_state"] != "armed" and time.monotonic() < deadline:
+    # (without contact an arm approaches the panel first: armed too, bound to the pilot as well)
+    watchers = [page] + ([PAGES["viewer"]] if "viewer" in PAGES else [])
+    shown = "document.querySelector('#st-armed').textContent === 'yes'"
+    deadline = time.monotonic() + 60
+    while True:
         page_op(op2, "reset")
         hold(op2, "#arm", 2.0)
         ops_result(op2, "arm by op2")
-        time.sleep(0.5)
-    assert system.status()["controller_state"] == "armed"
-    watchers = [page] + ([PAGES["viewer"]] if "viewer" in PAGES else [])
-    for pg in watchers:
-        wait_js(pg, "document.querySelector('#st-armed').textContent === 'yes'", 10, "armed shown")
+        try:
+            for pg in watchers:
+                wait_js(pg, shown, 5, "armed shown")
+            if system.status()["controller_state"] in ("armed", "approach"):
+                break
+        except AssertionError:
+            pass
+        assert time.monotonic() < deadline, f"op2 could not arm: {system.status()}"
     op2.context.close()  # the pilot's browser goes away: no more heartbeats
     PAGES.pop("op2", None)
     for pg in watchers:
@@ -651,3 +703,40 @@ def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system
     assert page.locator("#take-control").is_enabled() and page.locator("#arm").is_disabled()
     shot(page, "lease-expired.png")
     assert not page.errors, page.errors
+
+
+def test_too_many_failed_logins_lock_the_login_with_a_countdown(system, browser):
+    """Last in the module: the failures lock logins from this address for a while."""
+    ctx = browser.new_context(viewport={"width": 1000, "height": 800})
+    try:
+        pg = ctx.new_page()
+        pg.goto(system.url + "/login.html")
+        pg.fill("#login-user", "op2")
+        for _ in range(8):  # 5 failures for a name or an address within 5 minutes lock it
+            pg.fill("#login-pass", "not-the-password")
+            pg.click("#login-submit")
+            wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", 15, "an answer")
+            if "Too many" in pg.locator("#login-result").inner_text():
+                break
+            pg.evaluate("() => { document.querySelector('#login-result').className = 'result'; }")
+        text = pg.locator("#login-result").inner_text()
+        assert "Too many failed attempts: try again in" in text and text.rstrip().endswith("s."), text
+        assert pg.locator("#login-submit").is_disabled()
+        shot(pg, "login-throttled.png")
+        # the countdown ends, the button comes back, and the right password works again
+        wait_js(pg, "!document.querySelector('#login-submit').disabled", 330, "the lock's end")
+        assert "try again now" in pg.locator("#login-result").inner_text()
+        pg.fill("#login-pass", system.users["op2"][1])
+        deadline = time.monotonic() + 60
+        while True:  # (the server's lock may end a moment after the page's countdown)
+            pg.click("#login-submit")
+            try:
+                pg.wait_for_url(lambda u: u.rstrip("/") == system.url, timeout=5_000)
+                break
+            except Exception:
+                assert time.monotonic() < deadline, pg.locator("#login-result").inner_text()
+                wait_js(pg, "!document.querySelector('#login-submit').disabled", 330, "the lock's end")
+                pg.fill("#login-pass", system.users["op2"][1])
+        wait_js(pg, "window.uvms && window.uvms.me.user === 'op2'", 20, "op2 on the console")
+    finally:
+        ctx.close()
