@@ -12,6 +12,7 @@ key                                payload                              pattern
 ``uvms/@v1/<robot>/telemetry``     Telemetry (controller)               put / subscribe
 ``uvms/@v1/<robot>/truth``         Truth (simulator only)               put / subscribe
 ``uvms/@v1/<robot>/reference``     Reference (server / operator)        put / subscribe
+``uvms/@v1/<robot>/active_reference`` Reference (controller: in force)  put / subscribe
 ``uvms/@v1/<robot>/params``        ParamsRequest -> ParamsReply         query / queryable
 ``uvms/@v1/<robot>/ops``           Ops (server / operator)              put / subscribe
 ``uvms/@v1/<robot>/pilot``         Pilot (server, 5 Hz)                 put / subscribe
@@ -59,7 +60,8 @@ __all__ = [
 PREFIX = "uvms/@v1"
 
 #: The topics under ``uvms/@v1/<robot>/``.
-TOPICS = ("state", "command", "telemetry", "truth", "reference", "params", "ops", "pilot", "events")
+TOPICS = ("state", "command", "telemetry", "truth", "reference", "active_reference", "params", "ops", "pilot",
+          "events")
 
 #: The roles that declare liveliness tokens ``uvms/@v1/<robot>/alive/<role>``.
 ROLES = ("plant", "rig", "controller", "server")
@@ -71,6 +73,7 @@ TOPIC_TYPES: dict[str, type] = {
     "telemetry": Telemetry,
     "truth": Truth,
     "reference": Reference,
+    "active_reference": Reference,
     "params": ParamsRequest,
     "ops": Ops,
     "pilot": Pilot,

@@ -398,6 +398,7 @@ _QOS: dict[str, tuple[zenoh.CongestionControl, zenoh.Priority]] = {
     "command": (zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME),
     "ops": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH),
     "reference": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH),
+    "active_reference": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH),
     "pilot": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH),
     "events": (zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH),
     "telemetry": (zenoh.CongestionControl.DROP, zenoh.Priority.DATA),

@@ -124,6 +124,15 @@ def _shifted(ref_fn: Callable, start_t_s: float) -> Callable:
     return lambda t: ref_fn(max(0.0, t - start_t_s))
 
 
+def reference_from_message(msg: Reference) -> tuple[ReferenceConfig, Callable]:
+    """A bus Reference as the scenario's reference section and its function of the controller's
+    time t (evaluated at t - start_t_s). Raises ValueError (pydantic's) when the controller's model
+    refuses it."""
+    cfg = ReferenceConfig.model_validate(
+        _tupled(msgspec.to_builtins({"force": msg.force, "path": msg.path, "orientation": msg.orientation})))
+    return cfg, _shifted(compile_reference(cfg), msg.start_t_s)
+
+
 class ControllerNode:
     """One controller process: bus membership, the law, the supervisor, live parameters."""
 
@@ -160,6 +169,8 @@ class ControllerNode:
         self.pub_cmd = n.publisher("command", express=True)
         self.pub_tel = n.publisher("telemetry")
         self.pub_events = n.publisher("events")
+        # the reference it accepted, for every observer (the plant's truth, the console)
+        self.pub_active_ref = n.publisher("active_reference")
         n.subscribe("state", self._on_state)
         n.subscribe("ops", self._on_ops)
         n.subscribe("pilot", self._on_pilot)
@@ -317,13 +328,10 @@ class ControllerNode:
 
     def _on_reference(self, msg: Reference) -> None:
         try:
-            cfg = ReferenceConfig.model_validate(
-                _tupled(msgspec.to_builtins({"force": msg.force, "path": msg.path,
-                                             "orientation": msg.orientation})))
+            cfg, fn = reference_from_message(msg)
         except Exception as exc:  # a reference the controller's model refuses
             self.event("reference", "warning", f"reference refused: {exc}", msg.t_s)
             return
-        fn = _shifted(compile_reference(cfg), msg.start_t_s)
         with self._lock:  # a snapshot: the checks run outside the lock (the law must not wait)
             inp, t0 = self._last_inp, self._t0
             armed = effort_allowed(self.sup) and self.sup.state != "approach"  # approach: re-init at contact
@@ -345,6 +353,10 @@ class ControllerNode:
         if reasons:
             self.event("reference", "warning", "reference refused: " + "; ".join(reasons), msg.t_s)
         else:
+            try:
+                self.pub_active_ref.put(msgspec.structs.replace(msg, seq=self.pub_active_ref.next_seq()))
+            except Exception:  # telling observers must never undo the accepted reference
+                pass
             self.event("reference", "info", f"new reference from t = {msg.start_t_s:g} s", msg.t_s)
 
     def _on_params(self, req: ParamsRequest) -> ParamsReply:
@@ -524,5 +536,5 @@ def _tupled(x):
     return x
 
 
-__all__ = ["ControllerNode", "CHANNELS", "DEFAULT_PILOT_TIMEOUT_S", "PILOT_TIMEOUT_ENV", "pilot_timeout_from_env",
+__all__ = ["ControllerNode", "CHANNELS", "reference_from_message", "DEFAULT_PILOT_TIMEOUT_S", "PILOT_TIMEOUT_ENV", "pilot_timeout_from_env",
            "APPROACH_SPEED_ENV", "approach_from_env"]

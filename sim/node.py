@@ -70,7 +70,9 @@ class PlantNode:
         self.period = setup.control_period_s
         self.command_timeout_s = command_timeout_periods * self.period
         self.lockstep_timeout_s = lockstep_timeout_s
-        self.true_errors = true_errors  # callable(state, t) -> e (6,), from the composition root
+        # callable(state) -> e (6,), from the composition root; with a ``use(Reference)`` it
+        # follows the reference the controller accepted (topic active_reference)
+        self.true_errors = true_errors
         self.stats = PlantNodeStats()
         self._cmd: Command | None = None
         self._cmd_wall = 0.0
@@ -86,6 +88,8 @@ class PlantNode:
         self.pub_events = n.publisher("events")
         n.subscribe("command", self._on_command)
         n.subscribe("ops", self._on_ops)
+        if hasattr(true_errors, "use"):  # the truth's errors follow the reference in force
+            n.subscribe("active_reference", true_errors.use, inline=False)
         n.declare_alive("plant")
         n.watch_alive("controller", self._on_alive)
 

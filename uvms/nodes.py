@@ -30,21 +30,37 @@ from uvms.sim.dynamics import build_model
 from uvms.sim.presets import preset
 
 
-def true_error_function(scenario):
-    """e(t) of eq. 8 from the plant's truth (for the Truth topic), as the offline loop logs it."""
-    kin, _ = robot_description(scenario.robot.preset)
-    ref_fn = compile_reference(scenario.reference)
+class TrueErrors:
+    """e(t) of eq. 8 from the plant's truth (for the Truth topic), as the offline loop logs it:
+    ``e_true(plant_state)``, against the scenario's reference until ``use(reference)`` gives the
+    one the controller accepted (its ``active_reference`` topic; called on a bus thread)."""
 
-    def e_true(st) -> np.ndarray:
+    def __init__(self, scenario):
+        self.kin, _ = robot_description(scenario.robot.preset)
+        self.ref_fn = compile_reference(scenario.reference)
+
+    def use(self, msg) -> None:
+        from uvms.controller.node import reference_from_message
+
+        try:
+            _, fn = reference_from_message(msg)
+        except ValueError:  # the controller accepted it, so this cannot happen; keep the last
+            return
+        self.ref_fn = fn  # one reference swap: the plant's loop reads either the old or the new
+
+    def __call__(self, st) -> np.ndarray:
         x = st.x
-        n = kin.n_joints
-        ref = ref_fn(st.t_s)
-        _, R_bt = tool_pose_body(kin, x[7:7 + n])
+        n = self.kin.n_joints
+        ref = self.ref_fn(st.t_s)
+        _, R_bt = tool_pose_body(self.kin, x[7:7 + n])
         e_o = orientation_error(quat_to_rot(x[3:7]) @ R_bt, ref.R_world_desired)
         p = st.contact[4:7]
         return np.r_[st.contact[0] - ref.f_d_N, p[1] - ref.p_d_m[0], p[2] - ref.p_d_m[1], e_o]
 
-    return e_true
+
+def true_error_function(scenario) -> TrueErrors:
+    """The plant's true errors for ``scenario`` (see :class:`TrueErrors`)."""
+    return TrueErrors(scenario)
 
 
 def plant_node(scenario, bus: BusConfig, lockstep: bool, command_timeout_periods: float = 3.0):

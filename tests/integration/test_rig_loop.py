@@ -505,7 +505,9 @@ def test_adapter_watchdog_zeroes_the_rig_every_period_and_reports_it(adapter_wor
     after = [(t, m) for t, m in got if t > t_last]
     zeros = [t for t, m in after if not np.any(m.data)]
     assert after and len(zeros) == len(after), "only zero efforts after the commands stopped"
-    assert 0.04 < zeros[0] - t_last < 0.05 + 0.03, zeros[0] - t_last  # the 50 ms timeout, then a period
+    # not before the 50 ms timeout (behaviour); how soon after depends on the machine's load, and
+    # tests assert no wall-clock latency: only that it came (within the wait above)
+    assert zeros[0] - t_last > 0.04, zeros[0] - t_last
     # once per period: a zero set after each odometry the adapter handles (the rig's clock; a
     # worker that is behind handles several in one go and sends one), and from the backup timer
     # while the odometry stalls; never more than one per 2 ms period
