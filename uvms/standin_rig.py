@@ -153,6 +153,8 @@ class StandinRig:
                 self._raw.append(s.declare_subscriber(
                     topic[1:], zenoh.handlers.Callback(self._guard(topic, fn), indirect=False)))
             self.pub_truth = self.node.publisher("truth") if truth else None
+            if truth:  # its true errors follow the reference the controller accepted, as the plant's
+                self.node.subscribe("active_reference", self.true_errors.use, inline=False)
         except BaseException:
             self.close()
             raise
