@@ -302,8 +302,9 @@ def view_3d(page, on: bool) -> None:
     page.evaluate("() => { document.querySelector('#view3d').src = '/viser/'; }")
     page.frame_locator("#view3d").locator("canvas").first.wait_for(state="visible", timeout=60_000)
     time.sleep(3.0)
-    try:
-        page.frame_locator("#view3d").locator("[class*=notification i] button").first.click(timeout=3000)
+    try:  # viser's notice about software WebGL (it comes a few frames in): dismissed for the pictures
+        page.frame_locator("#view3d").locator("[class*=Notification] [class*=CloseButton], "
+                                              "[class*=notification i] button").first.click(timeout=10_000)
     except Exception:
         pass
 
@@ -407,14 +408,14 @@ def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(
 def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page):
     hold_here(system, page)
     tool = js(page, "window.uvms.tool")
-    r, period = 0.02, 12.0
+    r, period = 0.02, 20.0
     page.select_option("#traj-type", "circle")
     assert page.locator("#cc-from-tool").is_checked()
     page.fill("#cc-r", str(r))
     page.fill("#cc-period", str(period))
     page.fill("#cc-phase", "0")
     page.select_option("#cc-dir", "ccw")
-    page.fill("#cc-ramp", "1")
+    page.fill("#cc-ramp", "2")
     assert page.locator("#cc-cy").is_disabled()  # computed from the tool
     page.click("#traj-preview")
     wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", 10, "preview")
