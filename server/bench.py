@@ -79,12 +79,18 @@ def swarm(url: str, n: int, seconds: float, cookie: str | None = None) -> list[d
 
 
 def _background() -> None:
-    """Run this (child) process only when the CPU is otherwise idle: the bench's clients stand in
-    for browsers on other machines and must not take the control loop's CPU here."""
+    """Run this (child) process only when the CPU is otherwise idle, and on the console's CPU: the
+    bench's clients stand in for browsers on other machines and must not take the control loop's
+    CPU here."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):
         os.nice(19)
+    from .main import cpu_set
+
+    cpus = cpu_set("last")  # the console's CPU (its default --cpu): never the loop's
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)
 
 
 def _stats(xs: list[float]) -> dict:

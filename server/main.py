@@ -17,7 +17,7 @@ import socket
 import sys
 from pathlib import Path
 
-__all__ = ["main", "serve", "SNDBUF_BYTES"]
+__all__ = ["main", "serve", "SNDBUF_BYTES", "cpu_set"]
 
 #: kernel send buffer of each client connection, bytes (about 2 s of telemetry frames)
 SNDBUF_BYTES = 256 * 1024
@@ -126,6 +126,24 @@ class _Server:
         return Server(config)
 
 
+def cpu_set(spec: str, available: set[int] | None = None) -> set[int] | None:
+    """The CPUs ``--cpu`` names: "any" -> None (no pinning); "last" -> the highest CPU this process
+    may use, None when it may use only one; an integer -> that CPU (ValueError if unavailable)."""
+    if available is None:
+        available = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if spec == "any" or not available:
+        return None
+    if spec == "last":
+        return {max(available)} if len(available) >= 2 else None
+    try:
+        n = int(spec)
+    except ValueError:
+        raise ValueError("expected a CPU number, last or any") from None
+    if n not in available:
+        raise ValueError(f"CPU {n} is not available (this process may use {sorted(available)})")
+    return {n}
+
+
 def main(argv=None) -> int:
     from uvms.bus.session import add_bus_arguments, bus_config_from_args
 
@@ -155,15 +173,25 @@ def main(argv=None) -> int:
                         "reverse proxy's public address; repeatable")
     p.add_argument("--secure-cookies", action="store_true",
                    help="mark the session cookie Secure (behind a TLS reverse proxy)")
+    p.add_argument("--cpu", default="last", metavar="N|last|any",
+                   help="run the console on this CPU only (default: the last one, when there are two "
+                        "or more): it then never preempts the plant and controller on the others; "
+                        "any: no pinning")
     add_bus_arguments(p)
     args = p.parse_args(argv)
     for o in args.allowed_origin:
         if not o.startswith(("http://", "https://")) or o.rstrip("/").count("/") != 2:
             p.error(f"--allowed-origin {o!r}: scheme://host[:port], e.g. https://console.example.org")
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    try:
+        cpus = cpu_set(args.cpu)
+    except ValueError as e:
+        p.error(f"--cpu {args.cpu!r}: {e}")
     if args.nice > 0:
         # the console is a best-effort consumer of telemetry: the control loop must not wait on it
         os.nice(args.nice)
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)
     try:
         desc = load_description(args.description)
         bus = bus_config_from_args(args)

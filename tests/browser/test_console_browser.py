@@ -27,7 +27,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "server"))
 
-from console_helpers import ROOT, ConsoleSystem, pid_alive  # noqa: E402
+from console_helpers import ROOT, started_system  # noqa: E402
 
 CHROMIUM = os.environ.get("UVMS_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -46,16 +46,9 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.g
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    s = ConsoleSystem(tmp_path_factory.mktemp("browser"), scenario="tank", viser=True, record=True,
-                      lease_s=LEASE_S)
-    s.start()
-    try:
+    with started_system(tmp_path_factory.mktemp("browser"), scenario="tank", viser=True, record=True,
+                        lease_s=LEASE_S) as s:
         yield s
-    finally:
-        pids = s.pids()
-        s.stop()
-        time.sleep(0.2)
-        assert not [p for p in pids if pid_alive(p)], "a process survived the system"
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,6 @@
 """A Ctrl-C reaches the console twice (the terminal signals the whole process group, and `uvms up`
-forwards it): the server still shuts down cleanly, exit status 0 and no traceback."""
+forwards it): the server still shuts down cleanly, exit status 0 and no traceback. It keeps to its
+own CPU (``--cpu``), chosen strictly."""
 
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ def test_two_interrupts_stop_the_console_cleanly(tmp_path):
                 time.sleep(0.2)
         else:
             raise AssertionError("the console did not come up")
+        mine = os.sched_getaffinity(0)
+        # the console keeps to the last CPU by default (--cpu last): never the control loop's
+        assert os.sched_getaffinity(p.pid) == ({max(mine)} if len(mine) >= 2 else mine)
         p.send_signal(signal.SIGINT)
         time.sleep(0.05)
         p.send_signal(signal.SIGINT)
@@ -47,3 +51,23 @@ def test_two_interrupts_stop_the_console_cleanly(tmp_path):
     assert p.returncode == 0, err
     assert "Traceback" not in err and "CancelledError" not in err, err
     assert "uvms console: http://" in out
+
+
+def test_the_console_cpu_is_chosen_strictly():
+    from uvms.server.main import cpu_set
+
+    assert cpu_set("last", {0, 1, 2, 3}) == {3}
+    assert cpu_set("last", {0}) is None  # one CPU: nothing to keep off
+    assert cpu_set("any", {0, 1}) is None
+    assert cpu_set("1", {0, 1}) == {1}
+    for bad, why in (("7", "CPU 7 is not available (this process may use [0, 1])"),
+                     ("fast", "expected a CPU number, last or any")):
+        try:
+            cpu_set(bad, {0, 1})
+        except ValueError as e:
+            assert str(e) == why
+        else:
+            raise AssertionError(f"--cpu {bad} accepted")
+    r = subprocess.run([sys.executable, "-m", "uvms.server", "--description", "{}", "--cpu", "fast"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--cpu 'fast': expected a CPU number, last or any" in r.stderr, r.stderr
