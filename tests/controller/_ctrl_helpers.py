@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
+
+# wait_until: the bus tests' helper (poll a predicate within a bound: no timing assertion)
+sys.path.insert(0, str(Path(__file__).parents[1] / "bus"))
+from bus_helpers import wait_until  # noqa: E402,F401
 
 
 def expm_so3(w) -> np.ndarray:
@@ -29,17 +36,3 @@ def random_rotation(rng, max_angle=np.pi) -> np.ndarray:
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     return expm_so3(axis * rng.uniform(-max_angle, max_angle))
-
-
-def wait_until(pred, timeout_s: float = 5.0, period_s: float = 0.005) -> bool:
-    """Poll ``pred`` until it is true (True) or ``timeout_s`` passes (False): a bound on waiting,
-    not a timing assertion."""
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if pred():
-            return True
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(period_s)
