@@ -10,11 +10,9 @@ import numpy as np
 from uvms.bus.messages import Command, Ops
 from uvms.bus.session import BusConfig, BusNode, free_port
 from uvms.scenario import load_scenario
-from uvms.server.rig import loads_rig_config
-from uvms.server.rig_node import RigNode
 
 from test_bus_processes import Collector, rendezvous, spawn, stop
-from test_rig_loop import ROBOT, THRUSTER_CFG, FakeRig, bus, wait_for
+from test_rig_loop import ROBOT, thruster_adapter, wait_for
 
 SCENARIO = load_scenario("paper-sim")
 F_MIN, F_MAX = SCENARIO.performance.force_min_N, SCENARIO.performance.force_max_N
@@ -119,15 +117,7 @@ def test_estop_off_the_panel_then_reset_and_arm_approaches_and_tracks_again():
 def test_the_rig_adapter_applies_an_armed_approach_command():
     """The rig adapter passes an armed "approach" Command to the rig like a tracking one (the
     recovery must drive a real rig too), and zeroes the same effort from a disarmed controller."""
-    cfg = loads_rig_config(THRUSTER_CFG)
-    port = free_port()
-    hub = BusNode(BusConfig.local(port, robot=ROBOT))
-    node = RigNode(cfg, bus(port))
-    rig = FakeRig(port, cfg)
-    obs = BusNode(bus(port))
-    try:
-        cmd = obs.publisher("command")
-        assert cmd.wait_matching(5.0) and rig.wait_matched()
+    with thruster_adapter() as (cfg, node, rig, cmd):
         tau = (6.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.4)
         cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="approach", armed=True))
         assert wait_for(lambda: rig.commands(cfg.topics.joint_efforts))
@@ -137,8 +127,3 @@ def test_the_rig_adapter_applies_an_armed_approach_command():
         cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=1, mode="disarmed", armed=False))
         assert wait_for(lambda: len(rig.commands(cfg.topics.joint_efforts)) == 2)
         assert list(rig.commands(cfg.topics.thrusters)[-1][1].data) == [0.0] * 4
-    finally:
-        node.close()
-        rig.close()
-        obs.close()
-        hub.close()

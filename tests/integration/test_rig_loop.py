@@ -11,6 +11,7 @@ reported while the loop keeps going, and a killed controller makes the adapter z
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -559,7 +560,10 @@ def test_adapter_drops_counts_and_reports_bad_rig_messages(adapter_world):
     assert states[-1].step == 1 and states[-1].f_meas_N == pytest.approx(4.0)
 
 
-def test_adapter_allocates_per_thruster_commands(tmp_path):
+@contextlib.contextmanager
+def thruster_adapter():
+    """A rendezvous, an adapter of the per-thruster rig (in this process), a fake rig, and a
+    Command publisher matched to the adapter: yields (cfg, node, rig, cmd)."""
     cfg = loads_rig_config(THRUSTER_CFG)
     port = free_port()
     hub = BusNode(BusConfig.local(port, robot=ROBOT))
@@ -569,6 +573,16 @@ def test_adapter_allocates_per_thruster_commands(tmp_path):
     try:
         cmd = obs.publisher("command")
         assert cmd.wait_matching(5.0) and rig.wait_matched()
+        yield cfg, node, rig, cmd
+    finally:
+        node.close()
+        rig.close()
+        obs.close()
+        hub.close()
+
+
+def test_adapter_allocates_per_thruster_commands(tmp_path):
+    with thruster_adapter() as (cfg, node, rig, cmd):
         tau = (12.0, -4.0, 3.0, 0.0, 0.0, 0.9, 0.1, 0.2, 0.3, 0.4)
         cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="tracking", armed=True))
         assert wait_for(lambda: rig.commands(cfg.topics.joint_efforts))
@@ -584,11 +598,6 @@ def test_adapter_allocates_per_thruster_commands(tmp_path):
         cmd.put(Command(robot=ROBOT, t_s=0.0, tau=tau, state_seq=0, step=0, mode="disarmed", armed=False))
         assert wait_for(lambda: len(rig.commands(cfg.topics.joint_efforts)) == 3)
         assert list(rig.commands(cfg.topics.thrusters)[-1][1].data) == [0.0] * 4
-    finally:
-        node.close()
-        rig.close()
-        obs.close()
-        hub.close()
 
 
 # ----------------------------------------------------------------------------------------------
