@@ -25,6 +25,17 @@ UVMS = Path(sys.executable).with_name("uvms")
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
+def wait_for(pred, timeout=5.0, period=0.002) -> bool:
+    """Poll ``pred`` until true (True) or ``timeout`` s pass (False): a bound on waiting, not a
+    timing assertion."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(period)
+    return False
+
+
 class Collector:
     """A test-side bus member recording every message of some topics."""
 
@@ -45,12 +56,7 @@ class Collector:
             return [e for e in self.got["events"] if kind is None or e.kind == kind]
 
     def wait(self, pred, timeout=20.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred():
-                return True
-            time.sleep(0.01)
-        return False
+        return wait_for(pred, timeout, 0.01)
 
     def close(self):
         self.node.close()

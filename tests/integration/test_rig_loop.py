@@ -44,6 +44,8 @@ from uvms.server.rig import (
 )
 from uvms.server.rig_node import RigNode
 
+from test_bus_processes import wait_for  # noqa: E402  (one polling helper for the integration tests)
+
 REPO = Path(__file__).resolve().parents[2]
 UVMS = Path(sys.executable).with_name("uvms")
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -148,12 +150,7 @@ class Collector:
                     and (source is None or e.source == source)]
 
     def wait(self, pred, timeout=20.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred():
-                return True
-            time.sleep(0.01)
-        return False
+        return wait_for(pred, timeout, 0.01)
 
     def close(self):
         for s in self._subs:
@@ -369,15 +366,6 @@ def publish_sample(rig: FakeRig, cfg, k: int, *, p=(-0.45, 0.01, 0.1), f=4.0, pe
 def float64(cfg, value: float):
     """A std_msgs/msg/Float64 of any value (force_to_loadcells refuses non-finite ones)."""
     return typestore_for(cfg.distro).types[FLOAT64](data=value)
-
-
-def wait_for(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.002)
-    return False
 
 
 def test_adapter_publishes_state_on_odometry_in_our_frames(adapter_world):
