@@ -37,10 +37,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 from rosbags.typesys import Stores, get_typestore
-from uvms.bus.typed import _describe  # one wording of 'got ...' for every config error
+from uvms.bus.typed import _Section, _describe  # one wording of 'got ...' for every config error
 
 __all__ = [
     # errors
@@ -224,15 +224,8 @@ _FiniteBig = Annotated[float, _abs_le(1e6, "metres")]
 _Angle = Annotated[float, _abs_le(2 * math.pi, "radians")]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(
-        strict=True,
-        frozen=True,
-        extra="forbid",
-        allow_inf_nan=False,
-        use_attribute_docstrings=True,
-        validate_default=False,
-    )
+class _Strict(_Section):
+    """A rig configuration section: the scenario sections' strict, frozen base (bus/typed.py)."""
 
 
 class TopicsConfig(_Strict):
