@@ -31,7 +31,7 @@ from .codec import encode
 from .messages import Command, State
 from .session import BusConfig, BusNode, free_port
 
-__all__ = ["bench_pingpong"]
+__all__ = ["bench_pingpong", "machine_floor"]
 
 _RAW_PING = "uvms/@v1/{robot}/bench/raw/ping"
 _RAW_PONG = "uvms/@v1/{robot}/bench/raw/pong"
@@ -195,6 +195,41 @@ def bench_pingpong(n: int = 5000, *, block: int = 250, warmup: int = 300, timeou
             node.close()
 
 
+def _floor_loop(seconds: float, period_s: float) -> dict:
+    """A loop that does nothing but wake up every ``period_s`` (absolute deadlines, as the
+    plant's loop): how late each wake-up is. Runs in the calling thread's scheduling."""
+    n = int(round(seconds / period_s))
+    late = []
+    t = time.monotonic()
+    for _ in range(n):
+        t += period_s
+        left = t - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        late.append(time.monotonic() - t)
+    late.sort()
+    over = sum(1 for x in late if x > 0.9 * period_s)
+    return {"wakeups": n, "late_over_0.9_period": over, "fraction": round(over / max(1, n), 5),
+            "p50_ms": round(late[n // 2] * 1e3, 3), "p99_ms": round(late[int(n * 0.99)] * 1e3, 3),
+            "max_ms": round(late[-1] * 1e3, 3)}
+
+
+def machine_floor(seconds: float = 10.0, period_s: float = 0.001, realtime: bool = True) -> dict:
+    """This machine's floor for a real-time loop: in a fresh process scheduled as the plant is
+    (bus/sched.py: SCHED_FIFO 50 on the first CPU when allowed, else normal priority), a loop that
+    does no work at all wakes up every ``period_s`` for ``seconds``; the fraction of wake-ups late
+    by more than 0.9 period is a floor under any loop's deadline misses here (a virtual machine's
+    host, interrupts, the kernel)."""
+    import json
+
+    out = subprocess.run([sys.executable, "-m", "uvms.bus.bench", "floor", "--seconds", repr(seconds),
+                          "--period", repr(period_s), *([] if realtime else ["--no-realtime"])],
+                         capture_output=True, text=True, timeout=seconds + 60)
+    if out.returncode != 0:
+        raise RuntimeError(f"the floor loop failed: {out.stderr.strip()[-500:]}")
+    return json.loads(out.stdout)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uvms.bus.bench")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -204,10 +239,21 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("pingpong", help="run bench_pingpong and print JSON")
     p.add_argument("--n", type=int, default=5000)
     p.add_argument("--express", action="store_true")
+    f = sub.add_parser("floor", help="the machine's floor for a real-time loop (see machine_floor), JSON")
+    f.add_argument("--seconds", type=float, default=10.0)
+    f.add_argument("--period", type=float, default=0.001)
+    f.add_argument("--no-realtime", action="store_true")
     args = ap.parse_args(argv)
     if args.cmd == "echo":
         return _echo(args.port, args.express)
     import json
+
+    if args.cmd == "floor":
+        from .sched import PLANT_RT_PRIORITY, cpu_set, enter
+
+        sched = enter(None if args.no_realtime else PLANT_RT_PRIORITY, cpu_set("first"), "floor")
+        print(json.dumps({**_floor_loop(args.seconds, args.period), "scheduling": sched.describe()}))
+        return 0
 
     print(json.dumps(bench_pingpong(args.n, express=args.express), indent=2))
     return 0

@@ -11,7 +11,9 @@ bus; then twice, with a fresh controller and a fresh real-time plant (its shippe
 Figures: per client, frames/s and samples/s delivered (goal: 30 or more each), frames the
 server dropped for them (drop-oldest queues); for both runs, the real-time loop's deadline misses
 (a control sample that overran its period, as ``uvms bench bus`` counts them) and the samples the
-plant's watchdog had to make safe (goal: no more with the clients than without). Benchmarks
+plant's watchdog had to make safe (goal: no more with the clients than without), and the
+machine's floor (``uvms.bus.bench.machine_floor``: the misses of a loop that does no work, which
+no scheduling removes). Benchmarks
 measure; tests never assert times. The machine is shared: run it on a quiet one.
 
 The console runs behind its login (docs/security.md): the bench writes a throwaway users file
@@ -36,9 +38,28 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["bench_console", "swarm"]
+__all__ = ["bench_console", "parse_plant_summary", "swarm"]
 
-_PLANT = re.compile(r"plant: (\d+) samples, (\d+) safe, (\d+) commands, (\d+) deadline misses")
+_PLANT = re.compile(r"plant: (\d+) samples, (\d+) safe, (\d+) commands, (\d+) deadline misses"
+                    r"(?:, worst ([0-9.]+) ms late)?(?:, (\d+) stale)?(?: \((.+)\))?")
+_CONTROLLER = re.compile(r"controller: .* \((.+)\)")
+
+
+def parse_plant_summary(out: str | None) -> dict:
+    """The figures of the last line ``uvms sim`` prints (uvms.nodes.run_plant); RuntimeError
+    when there is none (the plant did not finish)."""
+    m = _PLANT.search(out or "")
+    if not m:
+        raise RuntimeError(f"no plant summary in {out!r}")
+    steps, safe, cmds, misses = (int(x) for x in m.groups()[:4])
+    res = {"samples": steps, "deadline_misses": misses, "miss_fraction": round(misses / max(1, steps), 5),
+           "safe_samples": safe, "commands": cmds}
+    if m.group(5):
+        res["worst_late_ms"] = float(m.group(5))
+    if m.group(6):
+        res["stale_commands"] = int(m.group(6))
+    res["plant_scheduling"] = m.group(7)
+    return res
 
 
 async def _client(url: str, seconds: float, out: dict, headers: dict | None = None) -> None:
@@ -86,7 +107,7 @@ def _background() -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):
         os.nice(19)
-    from .main import cpu_set
+    from uvms.bus.sched import cpu_set
 
     cpus = cpu_set("last")  # the console's CPU (its default --cpu): never the loop's
     if cpus is not None:
@@ -107,12 +128,14 @@ def _free_port() -> int:
 
 
 def bench_console(description: dict | str, scenario: str = "paper-sim", clients: int = 20,
-                  seconds: float = 20.0, frame_hz: float = 50.0, rounds: int = 2) -> dict:
+                  seconds: float = 20.0, frame_hz: float = 50.0, rounds: int = 2, realtime: bool = True) -> dict:
     """The console's figures (see the module docstring). ``description``: the composition root's
     robot description (``uvms.nodes.console_description(scenario)``, a dict or its JSON);
     ``scenario``: the name the controller and plant processes load; ``rounds``: pairs of phases,
     run in the order without, with, with, without, ... so that a drift of the machine's other
-    load weighs on both sides alike (each phase lasts ``seconds``)."""
+    load weighs on both sides alike (each phase lasts ``seconds``); ``realtime``: the plant and the
+    controller take their default scheduling (SCHED_FIFO when allowed, bus/sched.py), else
+    ``--rt-priority off``."""
     import httpx
 
     exe = Path(sys.executable).with_name("uvms")
@@ -120,7 +143,7 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     bus_port, http_port = _free_port(), _free_port()
     ep = f"tcp/127.0.0.1:{bus_port}"
-    peer = ["--connect", ep, "--listen", "tcp/127.0.0.1:0"]
+    peer = ["--connect", ep, "--listen", "tcp/127.0.0.1:0"] + ([] if realtime else ["--rt-priority", "off"])
     desc = description if isinstance(description, str) else json.dumps(description)
     work = Path(tempfile.mkdtemp(prefix="uvms-bench-console-"))
     url = f"http://127.0.0.1:{http_port}"
@@ -134,7 +157,7 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                               stderr=subprocess.DEVNULL, text=True, cwd=work)
     http = httpx.Client(base_url=url, timeout=5)
     result: dict = {"bench": "console", "scenario": scenario, "clients": clients, "seconds": seconds,
-                    "frame_hz": frame_hz}
+                    "frame_hz": frame_hz, "realtime": realtime}
     try:
         line = server.stdout.readline()
         if "uvms console:" not in line:
@@ -167,12 +190,7 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                         if p is not None and p.poll() is None:
                             p.kill()
                             p.wait()
-                m = _PLANT.search(out or "")
-                if not m:
-                    raise RuntimeError(f"no plant summary in {out!r}")
-                steps, safe, cmds, misses = (int(x) for x in m.groups())
-                res = {"samples": steps, "deadline_misses": misses, "miss_fraction": round(misses / max(1, steps), 5),
-                       "safe_samples": safe, "commands": cmds}
+                res = parse_plant_summary(out)
                 if per:
                     res["per_client"] = {
                         "frames_hz": _stats([c["frames"] / c["span_s"] for c in per if c.get("span_s")]),
@@ -181,15 +199,20 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                     }
                     bench_clients = [c for c in status.get("clients", []) if c["name"].startswith("bench")]
                     res["server_dropped_frames"] = sum(c["dropped"] for c in bench_clients)
-                return res
             finally:
                 ctrl.send_signal(signal.SIGINT)
                 try:
-                    ctrl.wait(timeout=15)
+                    ctrl_out = ctrl.communicate(timeout=15)[0]
                 except subprocess.TimeoutExpired:
                     ctrl.kill()
-                    ctrl.wait()
+                    ctrl_out = ctrl.communicate()[0]
+            mc = _CONTROLLER.search(ctrl_out or "")
+            res["controller_scheduling"] = mc.group(1) if mc else None
+            return res
 
+        from uvms.bus.bench import machine_floor
+
+        result["machine_floor"] = machine_floor(min(seconds, 10.0), 0.001, realtime)
         phases = []
         for i in range(max(1, rounds)):
             for n in ((0, clients) if i % 2 == 0 else (clients, 0)):

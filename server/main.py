@@ -17,7 +17,7 @@ import socket
 import sys
 from pathlib import Path
 
-__all__ = ["main", "serve", "SNDBUF_BYTES", "cpu_set"]
+__all__ = ["main", "serve", "SNDBUF_BYTES"]
 
 #: kernel send buffer of each client connection, bytes (about 2 s of telemetry frames)
 SNDBUF_BYTES = 256 * 1024
@@ -126,25 +126,8 @@ class _Server:
         return Server(config)
 
 
-def cpu_set(spec: str, available: set[int] | None = None) -> set[int] | None:
-    """The CPUs ``--cpu`` names: "any" -> None (no pinning); "last" -> the highest CPU this process
-    may use, None when it may use only one; an integer -> that CPU (ValueError if unavailable)."""
-    if available is None:
-        available = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-    if spec == "any" or not available:
-        return None
-    if spec == "last":
-        return {max(available)} if len(available) >= 2 else None
-    try:
-        n = int(spec)
-    except ValueError:
-        raise ValueError("expected a CPU number, last or any") from None
-    if n not in available:
-        raise ValueError(f"CPU {n} is not available (this process may use {sorted(available)})")
-    return {n}
-
-
 def main(argv=None) -> int:
+    from uvms.bus.sched import cpu_set
     from uvms.bus.session import add_bus_arguments, bus_config_from_args
 
     from .description import load_description

@@ -198,10 +198,22 @@ class PlantNode:
             time.sleep(0.005)
         return False
 
-    def run(self, n_samples: int) -> PlantState:
-        """Run ``n_samples`` control samples (or until ``stop()``); returns the final state."""
+    def warm_up(self) -> None:
+        """One throwaway sample (sensors, step) before the clock starts: the first call of the
+        compiled kernels loads them (30 ms here), which would be the loop's first deadline miss."""
+        s, rng = self.setup, np.random.default_rng(0)
+        true = true_signals(s.model, s.state0)
+        measure(true, s.sensor_kind, s.noise, s.loadcells, s.sensor_state0, self.period, rng)
+        plant_step(s.model, s.state0, safe_command(s, s.state0.x), s.step, s.current, rng)
+
+    def run(self, n_samples: int, spin_s: float = 3e-4) -> PlantState:
+        """Run ``n_samples`` control samples (or until ``stop()``); returns the final state.
+        ``spin_s``: in real time, how long before each period's start to stop sleeping and spin
+        (a sleep overshoots by its wake-up latency: ~0.1 ms at normal priority, ~0.04 ms at
+        SCHED_FIFO here, see bus/sched.py)."""
         s = self.setup
         st, sst = s.state0, s.sensor_state0
+        self.warm_up()
         wall_next = time.monotonic()
         k = 0
         while k < n_samples and not self._stop.is_set():
@@ -235,15 +247,15 @@ class PlantNode:
                     if late > self.period:
                         wall_next = time.monotonic()  # do not try to catch up a backlog
                 else:
-                    _sleep_until(wall_next)
+                    _sleep_until(wall_next, spin_s)
         self.stats.steps = k
         return st
 
 
-def _sleep_until(t_wall: float) -> None:
-    """Sleep, then spin the last 0.3 ms (time.sleep alone overshoots by ~0.1 ms on Linux)."""
+def _sleep_until(t_wall: float, spin_s: float) -> None:
+    """Sleep, then spin the last ``spin_s`` (time.sleep alone wakes up late by its latency)."""
     left = t_wall - time.monotonic()
-    if left > 3e-4:
-        time.sleep(left - 3e-4)
+    if left > spin_s:
+        time.sleep(left - spin_s)
     while time.monotonic() < t_wall:
         pass

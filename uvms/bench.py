@@ -170,37 +170,44 @@ def bench_controller(scenario, steps: int = 10000) -> dict:
     }
 
 
-def bench_bus(scenario, lockstep_steps: int = 5000, realtime_s: float = 60.0) -> dict:
+def bench_bus(scenario, lockstep_steps: int = 5000, realtime_s: float = 60.0, realtime: bool = True) -> dict:
     """The bus figures of the issue, in one run on this machine:
 
     - ``pingpong``: raw Zenoh vs our BusNode + codec round trip, and their ratio (bus.bench);
     - ``lockstep``: closed-loop round trip through the bus (plant here, controller in its own
       process): State published -> its Command in hand, p50/p99;
-    - ``realtime``: deadline misses of the 1 kHz plant loop over ``realtime_s`` with the
-      controller in its own process (a miss: a sample that overran its period).
+    - ``realtime``: deadline misses of the 1 kHz loop over ``realtime_s``, with ``uvms sim`` and
+      ``uvms controller`` as the user runs them (a miss: a sample that overran its period), at
+      their default scheduling, SCHED_FIFO when allowed (``realtime`` False: normal priority);
+    - ``machine_floor``: the same loop doing no work at all (bus.bench.machine_floor): the misses
+      this machine imposes on any 1 kHz loop.
     """
     import subprocess
     import sys
     from pathlib import Path
 
-    from uvms.bus.bench import bench_pingpong
+    from uvms.bus.bench import bench_pingpong, machine_floor
     from uvms.bus.session import BusConfig, free_port
     from uvms.nodes import plant_node
     from uvms.scenario import with_overrides
+    from uvms.server.bench import parse_plant_summary
 
     result = {"bench": "bus", "scenario": scenario.name}
     result["pingpong"] = bench_pingpong(5000)
     exe = Path(sys.executable).with_name("uvms")
+    rt = [] if realtime else ["--rt-priority", "off"]
 
-    def closed(lockstep: bool, seconds: float) -> dict:
-        s = with_overrides(scenario, {"duration_s": seconds})
-        port = free_port()
-        bus = BusConfig.local(port)
-        node = plant_node(s, bus, lockstep=lockstep)
-        ctrl = subprocess.Popen([str(exe), "controller", "--scenario", scenario.name, "--arm",
+    def controller(port: int, seconds: float) -> subprocess.Popen:
+        return subprocess.Popen([str(exe), "controller", "--scenario", scenario.name, "--arm", *rt,
                                  "--duration", repr(seconds), "--connect", f"tcp/127.0.0.1:{port}",
                                  "--listen", "tcp/127.0.0.1:0"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def lockstep(seconds: float) -> dict:
+        s = with_overrides(scenario, {"duration_s": seconds})
+        port = free_port()
+        node = plant_node(s, BusConfig.local(port), lockstep=True)
+        ctrl = controller(port, seconds)
         try:
             node.wait_for_controller(20.0)
             n = int(round(seconds / s.timing.control_period_s)) + 1
@@ -212,20 +219,29 @@ def bench_bus(scenario, lockstep_steps: int = 5000, realtime_s: float = 60.0) ->
             ctrl.wait(timeout=10)
             node.close()
         st = node.stats
-        out = {"samples": st.steps, "wall_s": round(wall, 3), "safe_samples": st.safe_steps}
-        if lockstep:
-            out["round_trip"] = _percentiles_us(st.rtt_s[1:])  # the first includes the warm-up
-            out["real_time_factor"] = round(seconds / wall, 2)
-        else:
-            out["deadline_misses"] = st.deadline_misses
-            out["miss_fraction"] = round(st.deadline_misses / max(1, st.steps), 6)
-            out["stale_commands"] = st.stale_commands
-            if st.late_s:
-                out["worst_late_ms"] = round(1e3 * max(st.late_s), 3)
-        return out
+        return {"samples": st.steps, "wall_s": round(wall, 3), "safe_samples": st.safe_steps,
+                "round_trip": _percentiles_us(st.rtt_s[1:]),  # the first includes the warm-up
+                "real_time_factor": round(seconds / wall, 2)}
+
+    def real_time(seconds: float) -> dict:
+        port = free_port()
+        # the plant listens on the port, the controller connects to it
+        plant = subprocess.Popen([str(exe), "sim", "--scenario", scenario.name, "--duration", repr(seconds), *rt,
+                                  "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{port}"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        ctrl = controller(port, seconds + 30)
+        try:
+            out, _ = plant.communicate(timeout=seconds + 120)
+        finally:
+            for p in (plant, ctrl):
+                if p.poll() is None:
+                    p.terminate()
+                    p.wait(timeout=10)
+        return parse_plant_summary(out)
 
     period = scenario.timing.control_period_s
-    result["lockstep"] = closed(True, lockstep_steps * period)
-    result["realtime"] = closed(False, realtime_s)
+    result["lockstep"] = lockstep(lockstep_steps * period)
+    result["realtime"] = real_time(realtime_s)
+    result["machine_floor"] = machine_floor(min(realtime_s, 20.0), period, realtime)
     result["goals"] = {"lockstep_p99_us": 1000, "bus_over_raw": 1.5, "miss_fraction": 0.001}
     return result

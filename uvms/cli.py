@@ -143,7 +143,7 @@ def _cmd_bench_bus(args: argparse.Namespace) -> int:
     fn = _bench_function("bench_bus")
     if fn is None:
         return EXIT_FAILED
-    _print_json(fn(s, realtime_s=args.realtime_seconds))
+    _print_json(fn(s, realtime_s=args.realtime_seconds, realtime=not args.no_realtime))
     return EXIT_OK
 
 
@@ -153,7 +153,7 @@ def _cmd_bench_console(args: argparse.Namespace) -> int:
     from uvms.server.bench import bench_console
 
     _print_json(bench_console(console_description(s), s.name, clients=args.clients, seconds=args.seconds,
-                             rounds=args.rounds))
+                             rounds=args.rounds, realtime=not args.no_realtime))
     return EXIT_OK
 
 
@@ -165,6 +165,28 @@ def _positive_float(text: str) -> float:
     if not v > 0 or v != v or v == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return v
+
+
+_RT_AUTO = object()  # --rt-priority not given: the process's default (not a string: argparse would parse it)
+
+
+def _rt_priority(text: str) -> int | None:
+    from uvms.bus.sched import parse_rt_priority
+
+    try:
+        return parse_rt_priority(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{e}, got {text!r}") from None
+
+
+def _cpu_spec(text: str) -> str:
+    from uvms.bus.sched import cpu_set
+
+    try:
+        cpu_set(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{e}, got {text!r}") from None
+    return text
 
 
 def _positive_int(text: str) -> int:
@@ -192,6 +214,8 @@ def _add_bench(sub: Any) -> None:
     a.add_argument("--scenario", default="paper-sim", metavar="FILE|NAME", help="default: paper-sim")
     a.add_argument("--realtime-seconds", type=_positive_float, default=60.0, metavar="S",
                    help="length of the real-time run (default 60)")
+    a.add_argument("--no-realtime", action="store_true",
+                   help="plant loop and controller at normal priority (default: SCHED_FIFO when allowed)")
     a.set_defaults(handler=_cmd_bench_bus)
     a = kinds.add_parser("console", help="telemetry per websocket client (20 clients) and the loop's deadline misses with and without them (JSON)")
     a.add_argument("--scenario", default="paper-sim", metavar="NAME", help="default: paper-sim")
@@ -199,6 +223,8 @@ def _add_bench(sub: Any) -> None:
     a.add_argument("--seconds", type=_positive_float, default=20.0, metavar="S", help="length of each phase (default 20)")
     a.add_argument("--rounds", type=_positive_int, default=2, metavar="N",
                    help="pairs of phases, run without/with, with/without, ... (default 2)")
+    a.add_argument("--no-realtime", action="store_true",
+                   help="plant and controller at normal priority (default: SCHED_FIFO when allowed)")
     a.set_defaults(handler=_cmd_bench_console)
 
 
@@ -340,17 +366,28 @@ def _bus_cfg(args: argparse.Namespace) -> Any:
         raise ScenarioError([str(exc)], "bus flags") from None
 
 
+def _sched_args(args: argparse.Namespace, rt_default: int | None) -> dict:
+    from uvms.bus.sched import cpu_set
+
+    prio = rt_default if args.rt_priority is _RT_AUTO else args.rt_priority
+    return {"rt_priority": prio, "cpus": cpu_set(args.cpu)}
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
+    from uvms.bus.sched import PLANT_RT_PRIORITY
     from uvms.nodes import run_plant
 
-    return run_plant(_scenario_with_sets(args), _bus_cfg(args), args.lockstep, args.command_timeout)
+    # lockstep has no deadline to keep: it waits for each command anyway
+    sched = _sched_args(args, None if args.lockstep else PLANT_RT_PRIORITY)
+    return run_plant(_scenario_with_sets(args), _bus_cfg(args), args.lockstep, args.command_timeout, **sched)
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
+    from uvms.bus.sched import CONTROLLER_RT_PRIORITY
     from uvms.nodes import run_controller
 
     return run_controller(_scenario_with_sets(args), _bus_cfg(args), args.arm, args.telemetry_every,
-                          pilot_timeout_s=args.pilot_timeout)
+                          pilot_timeout_s=args.pilot_timeout, **_sched_args(args, CONTROLLER_RT_PRIORITY))
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
@@ -358,7 +395,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     s = _scenario_with_sets(args)  # validate here: a bad file fails before any process starts
     del s
-    return up(args.scenario, args.set, _bus_cfg(args), args.lockstep, args.duration, users_file=args.users)
+    return up(args.scenario, args.set, _bus_cfg(args), args.lockstep, args.duration, users_file=args.users,
+              realtime=not args.no_realtime)
 
 
 def _add_bus_processes(sub: Any) -> None:
@@ -383,6 +421,20 @@ def _add_bus_processes(sub: Any) -> None:
             p.add_argument("--users", metavar="FILE",
                            help="the console's users file (default $XDG_CONFIG_HOME/uvms/users.toml; a first "
                                 "start creates it with user admin and prints a one-time password)")
+        if name in ("sim", "controller"):
+            p.add_argument("--rt-priority", type=_rt_priority, default=_RT_AUTO, metavar="N|off",
+                           help="run at SCHED_FIFO priority N, 1-99 (default: "
+                                + ("50 in real time, off in lockstep" if name == "sim" else "49")
+                                + "); off: normal priority. Needs CAP_SYS_NICE or an rtprio limit; "
+                                  "without, the process says so and runs at normal priority")
+            p.add_argument("--cpu", type=_cpu_spec, default="first" if name == "sim" else "any",
+                           metavar="N|first|last|any",
+                           help="keep to this CPU (default: " + ("the first, when there are two or more: "
+                                "the console keeps to the last" if name == "sim" else "any") + ")")
+        if name == "up":
+            p.add_argument("--no-realtime", action="store_true",
+                           help="run the plant and the controller at normal priority (default: SCHED_FIFO "
+                                "when allowed, see uvms sim --help)")
         if name == "controller":
             p.add_argument("--arm", action="store_true", help="arm at start (default: start disarmed)")
             p.add_argument("--telemetry-every", type=_positive_int, default=10, metavar="N",

@@ -116,35 +116,61 @@ def n_samples_of(scenario) -> int:
     return int(round(scenario.duration_s / scenario.timing.control_period_s)) + 1
 
 
-def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float) -> int:
+def _schedule(who: str, rt_priority: int | None, cpus: set[int] | None):
+    """Enter the process's scheduling (bus/sched.py) before its session opens, so that Zenoh's
+    threads inherit it; a refusal is said once on stderr, with what to do."""
+    from uvms.bus.sched import enter
+
+    got = enter(rt_priority, cpus, who)
+    if got.note:
+        print(got.note, file=sys.stderr, flush=True)
+    return got
+
+
+def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float,
+              rt_priority: int | None = None, cpus: set[int] | None = None) -> int:
+    """``uvms sim``: the plant process. ``rt_priority``/``cpus``: its scheduling (bus/sched.py);
+    in real time the loop spins the end of each period (bus.sched.spin_s)."""
+    from uvms.bus.sched import freeze_heap, spin_s
+
+    sched = _schedule("plant", rt_priority, cpus)
     node = plant_node(scenario, bus, lockstep, timeout_periods)
     _stop_on_signals(node.stop)
     try:
         if not node.wait_for_controller(timeout_s=10.0):
             print("plant: no controller after 10 s; starting anyway (the watchdog keeps the plant safe)",
                   file=sys.stderr, flush=True)
-        node.run(n_samples_of(scenario))
+        freeze_heap()
+        node.run(n_samples_of(scenario), spin_s=spin_s())
         s = node.stats
+        worst = f", worst {max(s.late_s) * 1e3:.3f} ms late" if s.late_s else ""
         print(f"plant: {s.steps} samples, {s.safe_steps} safe, {s.commands} commands, "
-              f"{s.deadline_misses} deadline misses", flush=True)
+              f"{s.deadline_misses} deadline misses{worst}, {s.stale_commands} stale ({sched.describe()})",
+              flush=True)
     finally:
         node.close()
     return 0
 
 
 def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int,
-                   pilot_timeout_s: float | None = None) -> int:
+                   pilot_timeout_s: float | None = None, rt_priority: int | None = None,
+                   cpus: set[int] | None = None) -> int:
+    """``uvms controller``: the controller process; ``rt_priority``/``cpus`` as for the plant."""
+    from uvms.bus.sched import freeze_heap
+
+    sched = _schedule("controller", rt_priority, cpus)
     node = controller_node(scenario, bus, arm, telemetry_every, pilot_timeout_s)
     done = threading.Event()
     _stop_on_signals(done.set)
-    node.start()
+    node.start()  # warms the law up first
+    freeze_heap()
     try:
         while not done.wait(0.2):
             pass
     finally:
         node.close()
         s = node.stats
-        print(f"controller: {s.states} states answered, {s.telemetry} telemetry", flush=True)
+        print(f"controller: {s.states} states answered, {s.telemetry} telemetry ({sched.describe()})", flush=True)
     return 0
 
 
@@ -174,11 +200,13 @@ def _forward_console(out, stream, started: threading.Event) -> None:
 
 
 def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, duration: float | None,
-       status_every_s: float = 1.0, stream=sys.stdout, users_file: str | None = None) -> int:
+       status_every_s: float = 1.0, stream=sys.stdout, users_file: str | None = None,
+       realtime: bool = True) -> int:
     """The embedded default: plant and controller as processes on loopback, watched from here.
 
     This process listens on the rendezvous endpoint; the children connect to it. Ctrl-C (or the
-    end of the scenario) stops everything; no process is left behind. The console's address is
+    end of the scenario) stops everything; no process is left behind. ``realtime``: the plant and
+    the controller ask for SCHED_FIFO (bus/sched.py; False: normal priority). The console's address is
     printed once its server listens (with, on a first start, the one-time admin password it made
     for ``users_file``).
     """
@@ -195,6 +223,8 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         common += ["--set", s]
     if duration is not None:
         common += ["--duration", repr(duration)]
+    if not realtime:
+        common += ["--rt-priority", "off"]
     ep = bus.listen[0]
     busargs = ["--connect", ep, "--listen", ep.rsplit(":", 1)[0] + ":0", "--robot", bus.robot]
     watcher = BusNode(bus)

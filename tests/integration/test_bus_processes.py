@@ -284,3 +284,67 @@ def test_uvms_up_starts_and_stops_cleanly_with_no_process_left(tmp_path):
     time.sleep(0.5)
     leftovers = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True)
     assert leftovers.stdout.strip() == ""
+
+
+def _threads(pid: int) -> list[tuple[str, int, int, set[int]]]:
+    """(name, policy, rt priority, CPUs) of every thread of process ``pid``, from /proc."""
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            stat = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+            name = stat[stat.index("(") + 1:stat.rindex(")")]
+            fields = stat[stat.rindex(")") + 2:].split()  # from field 3 (state) on
+            out.append((name, int(fields[38]), int(fields[37]), os.sched_getaffinity(int(tid))))
+        except (FileNotFoundError, ProcessLookupError):  # a thread that just ended
+            pass
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's")
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE here")
+def test_real_time_processes_run_every_thread_at_sched_fifo_and_say_so():
+    """uvms sim in real time: SCHED_FIFO 50 on the first CPU; uvms controller: 49 on any. Every
+    thread, Zenoh's runtime threads included (they carry the states and commands), inherits it."""
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("command",))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "4", port=port)
+    try:
+        assert col.wait(lambda: len(col.got["command"]) > 200), "no closed loop"
+        mine = sorted(os.sched_getaffinity(0))
+        first = {mine[0]} if len(mine) >= 2 else set(mine)
+        for pid, prio, cpus in ((plant.pid, 50, first), (ctrl.pid, 49, set(mine))):
+            threads = _threads(pid)
+            assert len(threads) >= 4  # Python's and Zenoh's (tx, rx, ...)
+            wrong = [t for t in threads if t[1] != os.SCHED_FIFO or t[2] != prio or t[3] != cpus]
+            assert not wrong, f"threads not at SCHED_FIFO {prio} on {cpus}: {wrong}"
+        out, err = plant.communicate(timeout=60)
+        assert plant.returncode == 0, err
+        cpu = f"CPU {min(first)}" if len(first) == 1 else None
+        line = [l for l in out.splitlines() if l.startswith("plant: ")][-1]
+        assert line.endswith(f"stale (SCHED_FIFO 50 on {cpu})" if cpu else "stale (SCHED_FIFO 50 on"), line
+        assert "refused" not in err
+    finally:
+        stop(plant, ctrl)
+        col.close()
+        hub.close()
+
+
+def test_lockstep_and_rt_priority_off_keep_normal_priority():
+    port = free_port()
+    hub = rendezvous(port)
+    col = Collector(port, topics=("command",))
+    ctrl = spawn("controller", "--scenario", "tank", "--arm", "--rt-priority", "off", port=port)
+    plant = spawn("sim", "--scenario", "tank", "--duration", "1", "--lockstep", port=port)
+    try:
+        assert col.wait(lambda: len(col.got["command"]) > 100), "no closed loop"
+        for pid in (plant.pid, ctrl.pid):
+            assert {t[1] for t in _threads(pid)} == {0}  # SCHED_OTHER, every thread
+        out, _ = plant.communicate(timeout=60)
+        assert "0 deadline misses" in out and "(normal priority on " in out  # lockstep has no deadline
+    finally:
+        (cout, cerr), = stop(ctrl)
+        col.close()
+        hub.close()
+    assert "refused" not in cerr and "telemetry (normal priority on " in cout, (cout, cerr)

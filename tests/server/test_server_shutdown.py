@@ -53,21 +53,8 @@ def test_two_interrupts_stop_the_console_cleanly(tmp_path):
     assert "uvms console: http://" in out
 
 
-def test_the_console_cpu_is_chosen_strictly():
-    from uvms.server.main import cpu_set
-
-    assert cpu_set("last", {0, 1, 2, 3}) == {3}
-    assert cpu_set("last", {0}) is None  # one CPU: nothing to keep off
-    assert cpu_set("any", {0, 1}) is None
-    assert cpu_set("1", {0, 1}) == {1}
-    for bad, why in (("7", "CPU 7 is not available (this process may use [0, 1])"),
-                     ("fast", "expected a CPU number, last or any")):
-        try:
-            cpu_set(bad, {0, 1})
-        except ValueError as e:
-            assert str(e) == why
-        else:
-            raise AssertionError(f"--cpu {bad} accepted")
+def test_a_bad_console_cpu_is_refused_with_the_rule():
+    # the rules themselves: tests/bus/test_sched.py
     r = subprocess.run([sys.executable, "-m", "uvms.server", "--description", "{}", "--cpu", "fast"],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "--cpu 'fast': expected a CPU number, last or any" in r.stderr, r.stderr
+    assert r.returncode == 2 and "--cpu 'fast': expected a CPU number, first, last or any" in r.stderr, r.stderr
