@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import json
 import logging
 import time
@@ -267,6 +268,13 @@ def _caller(conn: HTTPConnection) -> Caller:
     return conn.scope["uvms.caller"]
 
 
+def view_key(conn: HTTPConnection) -> str:
+    """Whose 3D view a request or a websocket is: a digest of its login session (the session id
+    itself is a credential and is kept out of every table but the session store's)."""
+    sess = _caller(conn).session
+    return hashlib.sha256(sess.id.encode()).hexdigest()[:24] if sess is not None else ""
+
+
 def _guarded(fn):
     """Mark a state-changing route whose handler asks ``Security.command`` (or is one of the
     session routes): create_app refuses to build an app with an unmarked POST/DELETE route."""
@@ -306,15 +314,26 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
                 if evs:
                     state["last_event"] = evs[-1]["id"]
                     frame["events"] = evs
-                if scene is not None:
-                    frame["picked"] = {"seq": scene.picked_seq, "points": list(scene.picked)}
                 if k % 5 == 0:
                     st = console.status()
                     st["links"]["ws_clients"] = len(fanout.clients)
                     lv = sec.lease_view()
                     st["pilot"], st["lease_request"] = lv["pilot"], lv["request"]
                     frame["status"] = st
-                fanout.publish(enc.encode(frame).decode())
+                text = enc.encode(frame).decode()
+                if scene is None:
+                    fanout.publish(text)
+                else:  # each session's own picks ride on its copy of the frame
+                    own: dict[str, str] = {}
+
+                    def with_picks(c, text=text, own=own) -> str:
+                        if c.session not in own:
+                            seq, pts = scene.picks_for(c.session)
+                            picked = enc.encode({"seq": seq, "points": pts}).decode()
+                            own[c.session] = f'{text[:-1]},"picked":{picked}}}'
+                        return own[c.session]
+
+                    fanout.publish(text, with_picks)
                 state["frames"] = k = k + 1
             except Exception:  # the producer must live on
                 log.exception("frame producer failed")
@@ -331,6 +350,8 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
 
             proxy = ViserProxy(viser_port)
             app.state.proxy = proxy
+            if scene is not None:
+                scene.session_of_port = proxy.session_of_port
         try:
             yield
         finally:
@@ -587,7 +608,7 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
             raise HTTPException(422, {"reasons": [str(e)]}) from None
         pre = _preview(console, force, path)
         if scene is not None:
-            scene.set_preview(pre["points_m"])
+            scene.set_preview(pre["points_m"], view_key(request))
         return pre
 
     @app.post("/api/reference", response_model=ReferenceAnswer,
@@ -626,8 +647,7 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
         command(request, f"camera {preset}", lease=False)
         if scene is None:
             raise HTTPException(404, "no 3D view (--no-3d)")
-        scene.set_camera(preset)
-        return {"preset": preset}
+        return {"preset": preset, "views": scene.set_camera(preset, view_key(request))}
 
     # -- operations -----------------------------------------------------------------------------------
 
@@ -670,7 +690,7 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
     async def ws_telemetry(ws: WebSocket) -> None:
         await ws.accept()  # the gate refused anyone without a session or from another origin
         c = _caller(ws)
-        client = fanout.add(ws.query_params.get("name", ""))
+        client = fanout.add(ws.query_params.get("name", ""), session=view_key(ws))
         pump = asyncio.create_task(fanout.pump(client, ws.send_text))
 
         async def read() -> None:
@@ -719,7 +739,7 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
 
         @app.websocket("/viser")
         async def viser_ws(ws: WebSocket) -> None:
-            await ws.app.state.proxy.websocket(ws)
+            await ws.app.state.proxy.websocket(ws, view_key(ws))
 
     # -- the web client -------------------------------------------------------------------------------
 

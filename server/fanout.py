@@ -27,6 +27,7 @@ class Client:
     queue: asyncio.Queue
     id: int = field(default_factory=lambda: next(_ids))
     name: str = ""
+    session: str = ""  # whose page this is (server.app.view_key): frames may carry its own data
     offered: int = 0
     sent: int = 0
     dropped: int = 0
@@ -47,18 +48,20 @@ class Fanout:
         self.clients: set[Client] = set()
         self.frames = 0
 
-    def add(self, name: str = "") -> Client:
-        c = Client(asyncio.Queue(maxsize=self.maxsize), name=name)
+    def add(self, name: str = "", session: str = "") -> Client:
+        c = Client(asyncio.Queue(maxsize=self.maxsize), name=name, session=session)
         self.clients.add(c)
         return c
 
     def remove(self, client: Client) -> None:
         self.clients.discard(client)
 
-    def publish(self, frame) -> None:
-        """Offer ``frame`` to every client; a full queue drops its oldest frame. Never waits."""
+    def publish(self, frame, own: Callable[[Client], object] | None = None) -> None:
+        """Offer ``frame`` to every client (or ``own(client)``, its own copy of it); a full queue
+        drops its oldest frame. Never waits."""
         self.frames += 1
         for c in self.clients:
+            frame_c = own(c) if own is not None else frame
             q = c.queue
             if q.full():
                 try:
@@ -66,7 +69,7 @@ class Fanout:
                     c.dropped += 1
                 except asyncio.QueueEmpty:  # pragma: no cover - single-threaded
                     pass
-            q.put_nowait(frame)
+            q.put_nowait(frame_c)
             c.offered += 1
 
     @staticmethod

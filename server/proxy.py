@@ -32,6 +32,12 @@ class ViserProxy:
         self.ws_url = f"ws://{host}:{port}"
         self._http = httpx.AsyncClient(base_url=self.base, timeout=10.0)
         self._cache: dict[str, tuple[int, bytes, dict]] = {}
+        #: the login session behind each upstream connection, by its local port (what viser sees
+        #: as the client's peer port: server.scene tells whose a click or a camera is by it)
+        self.session_by_port: dict[int, str] = {}
+
+    def session_of_port(self, port: int) -> str | None:
+        return self.session_by_port.get(port)
 
     async def aclose(self) -> None:
         await self._http.aclose()
@@ -50,7 +56,8 @@ class ViserProxy:
             self._cache[path] = (r.status_code, r.content, headers)
         return Response(r.content, status_code=r.status_code, headers=headers)
 
-    async def websocket(self, ws: WebSocket) -> None:
+    async def websocket(self, ws: WebSocket, session: str | None = None) -> None:
+        """Pump one browser's viser websocket, as login session ``session``."""
         offered = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p.strip()]
         try:
             upstream = await websockets.connect(self.ws_url, subprotocols=offered or None,
@@ -59,6 +66,11 @@ class ViserProxy:
             log.warning("viser upstream unavailable: %s", e)
             await ws.close(code=1011)
             return
+        port = None
+        with contextlib.suppress(Exception):
+            port = int(upstream.local_address[1])
+        if port is not None and session:
+            self.session_by_port[port] = session
         await ws.accept(subprotocol=upstream.subprotocol)
 
         async def down() -> None:  # viser -> browser
@@ -84,6 +96,8 @@ class ViserProxy:
         except (WebSocketDisconnect, RuntimeError):
             pass
         finally:
+            if port is not None:
+                self.session_by_port.pop(port, None)
             for t in tasks:
                 t.cancel()
             for t in tasks:

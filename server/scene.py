@@ -15,6 +15,13 @@ the panel, z down: the viewer's up direction is ``-z``):
   (the true contact point), ``/force`` (the contact force arrow along -x, 0.4 m at f_max);
 - ``/current``: the water velocity, 1 m per m/s, from a point above the vehicle;
 - camera presets (side, facing the panel, top, tool close-up), set from the page (/api/camera).
+
+The robot, the panel and the path are the same for everybody. What one person does in the view is
+theirs alone: the waypoints they pick, the trajectory they preview and the camera preset they
+choose reach only the viewers of their own login session. viser tells its clients apart by
+connection, not by login, so the console's proxy (server.proxy) records the session behind each of
+its upstream connections. A click that comes through no proxied connection (someone on
+127.0.0.1 who reached viser's port directly) picks nothing.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import io
 import logging
 import threading
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -59,8 +67,12 @@ class Scene:
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; our stdout is the URL line
             self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
         self.port = self.server.get_port()
-        self.picked: list[tuple[float, float]] = []
-        self.picked_seq = 0
+        #: the login session behind a viser connection's peer port (set by the app from its proxy)
+        self.session_of_port: Callable[[int], str | None] = lambda port: None
+        self._picks: dict[str, list[tuple[float, float]]] = {}
+        self._pick_seq: dict[str, int] = {}
+        self._mine: dict[int, dict] = {}  # viser client id -> its own nodes: picks, preview
+        self._lock = threading.Lock()
         self.updates = 0
         self._stop = threading.Event()
         self._ref_drawn = None
@@ -97,13 +109,11 @@ class Scene:
                                    head_length=0.03)
         self.target = sc.add_icosphere("/target", radius=0.012, color=GREEN)
         self.path = sc.add_line_segments("/path", np.zeros((1, 2, 3)), GREEN, thickness=0.004)
-        self.preview = sc.add_line_segments("/preview", np.zeros((1, 2, 3)), BLUE, thickness=0.004, visible=False)
-        self.picks = sc.add_point_cloud("/picked", np.zeros((1, 3)), AMBER, point_size=0.012,
-                                        point_shape="circle", visible=False)
         self.current = sc.add_arrows("/current", np.zeros((1, 2, 3)), CURRENT, shaft_radius=0.006,
                                      head_radius=0.015, head_length=0.03)
         sc.add_label("/current/label", "current", position=(0.0, 0.0, 0.0))
         self.server.gui.main_panel.minimize()  # viser's own panel: a bar, not over the view
+        self.server.on_client_disconnect(lambda client: self._mine.pop(client.client_id, None))
         cam = self.server.initial_camera
         cam.position, cam.look_at = self._preset("side")
         self._thread = threading.Thread(target=self._run, name="console-scene", daemon=True)
@@ -156,54 +166,104 @@ class Scene:
     #: it does not cover a small 3D view)
     PRESETS = ("side", "panel", "top", "tool")
 
-    def set_camera(self, name: str) -> None:
-        """Move every viewer's camera to preset ``name`` (one of PRESETS)."""
+    # -- who is who ----------------------------------------------------------------------------------
+
+    def session_of_client(self, client_id: int) -> str | None:
+        """The login session behind viser client ``client_id``: its connection's peer port is the
+        proxy's upstream socket (viser 1.x keeps its connections in a private table; if that moves,
+        every client is nobody's, and the view still works without picks)."""
+        try:
+            conn = self.server._websock_server._live_connections.get(int(client_id))
+            return self.session_of_port(int(conn.remote_address[1])) if conn is not None else None
+        except Exception:
+            return None
+
+    def clients_of(self, session: str) -> list:
+        """The viser clients (ClientHandle) of login session ``session``."""
+        return [c for cid, c in self.server.get_clients().items() if self.session_of_client(cid) == session]
+
+    def _own(self, client, what: str, make):
+        """Client ``client``'s own scene node ``what`` (made by ``make(client.scene)`` once)."""
+        mine = self._mine.setdefault(client.client_id, {})
+        if what not in mine:
+            mine[what] = make(client.scene)
+        return mine[what]
+
+    # -- camera presets -----------------------------------------------------------------------------
+
+    def set_camera(self, name: str, session: str) -> int:
+        """Move the cameras of ``session``'s viewers to preset ``name`` (one of PRESETS); how many."""
         if name not in self.PRESETS:
             raise ValueError(f"unknown camera preset {name!r} ({', '.join(self.PRESETS)})")
         pos, look = self._preset(name)
-        for client in self.server.get_clients().values():
+        clients = self.clients_of(session)
+        for client in clients:
             with client.atomic():
                 client.camera.position = pos
                 client.camera.look_at = look
+        return len(clients)
+
+    # -- picked waypoints ---------------------------------------------------------------------------
 
     def _on_panel_click(self, ev) -> None:
         o, dvec = np.asarray(ev.ray_origin, float), np.asarray(ev.ray_direction, float)
         if abs(dvec[0]) < 1e-9:
             return
+        who = self.session_of_client(ev.client_id)
+        if who is None:
+            log.info("a click on the panel from viser client %s, which no session opened: ignored", ev.client_id)
+            return
         s = (self.desc.panel.x_m - o[0]) / dvec[0]
         p = o + s * dvec
-        self.picked.append((float(p[1]), float(p[2])))
-        del self.picked[:-64]
-        self.picked_seq += 1
-        self._draw_picks()
+        with self._lock:
+            pts = self._picks.setdefault(who, [])
+            pts.append((float(p[1]), float(p[2])))
+            del pts[:-64]
+            self._pick_seq[who] = self._pick_seq.get(who, 0) + 1
+        self._draw_picks(who)
 
-    def clear_picked(self) -> None:
-        self.picked.clear()
-        self.picked_seq += 1
-        self._draw_picks()
+    def picks_for(self, session: str) -> tuple[int, list[tuple[float, float]]]:
+        """(sequence number, points) of the waypoints ``session`` picked; (0, []) before any."""
+        with self._lock:
+            return self._pick_seq.get(session, 0), list(self._picks.get(session, ()))
 
-    def _draw_picks(self) -> None:
-        if self.picked:
-            yz = np.asarray(self.picked, float)
-            self.picks.points = np.column_stack([np.full(len(yz), self.desc.panel.x_m - 0.004), yz])
-            self.picks.visible = True
-        else:
-            self.picks.visible = False
+    def clear_picked(self, session: str) -> None:
+        with self._lock:
+            self._picks.pop(session, None)
+            self._pick_seq[session] = self._pick_seq.get(session, 0) + 1
+        self._draw_picks(session)
+
+    def _draw_picks(self, session: str) -> None:
+        _, pts = self.picks_for(session)
+        for client in self.clients_of(session):
+            cloud = self._own(client, "picks", lambda sc: sc.add_point_cloud(
+                "/picked", np.zeros((1, 3)), AMBER, point_size=0.012, point_shape="circle", visible=False))
+            if pts:
+                yz = np.asarray(pts, float)
+                cloud.points = np.column_stack([np.full(len(yz), self.desc.panel.x_m - 0.004), yz])
+            cloud.visible = bool(pts)
 
     # -- references --------------------------------------------------------------------------------
 
     def set_reference(self, ref) -> None:
-        """Draw the path of a Reference (the one the controller accepted)."""
+        """Draw the path of a Reference (the one the controller accepted); previews end."""
         _, yz = sample_path(ref.path, 240)
         self.path.points = self._panel_points(yz)
-        self.preview.visible = False
+        for mine in list(self._mine.values()):
+            if "preview" in mine:
+                mine["preview"].visible = False
         self._ref_drawn = ref
 
-    def set_preview(self, points_m) -> None:
+    def set_preview(self, points_m, session: str) -> None:
+        """Draw a previewed trajectory for ``session``'s viewers only."""
         yz = np.asarray(points_m, float).reshape(-1, 2)
-        if len(yz) > 1:
-            self.preview.points = self._panel_points(yz)
-            self.preview.visible = True
+        if len(yz) < 2:
+            return
+        for client in self.clients_of(session):
+            line = self._own(client, "preview", lambda sc: sc.add_line_segments(
+                "/preview", np.zeros((1, 2, 3)), BLUE, thickness=0.004, visible=False))
+            line.points = self._panel_points(yz)
+            line.visible = True
 
     # -- the update loop -------------------------------------------------------------------------------
 

@@ -286,6 +286,33 @@ def test_a_click_on_the_panel_in_the_3d_view_adds_a_waypoint(system, page):
     view_3d(page, False)
 
 
+def test_a_click_in_another_sessions_3d_view_stays_in_that_session(system, browser, page):
+    """Two people, two 3D views: op2's camera preset and op2's clicks on the panel reach op2's
+    page only. The pilot's waypoint form and pick counter do not move (viser tells clients apart
+    by connection; the console's proxy ties each connection to its login session)."""
+    view_3d(page, False)  # one software-WebGL view at a time on the shared CPU
+    n0, seq0 = js(page, "window.uvms.waypoints.length"), js(page, "window.uvms.pickedSeq")
+    other = open_page(browser, system, "op2", with_3d=True)
+    try:
+        other.evaluate("() => { document.querySelector('#view3d').src = '/viser/'; }")
+        wait_js(other, "[...(document.querySelector('#view3d').contentDocument || document).querySelectorAll('canvas')]"
+                       ".some(c => c.width > 200 && c.height > 200)", 90, "op2's 3D canvas")
+        time.sleep(3.0)  # viser counts a client once its first camera message is in
+        # through the page's own handler: the software-rendered view holds the page's main
+        # thread, and an actionability check waits on it
+        assert js(other, "window.uvms.api('POST', '/api/camera?preset=panel').then(r => r.data.views)") == 1
+        time.sleep(2.0)  # the camera's move reaches the browser with the next scene updates
+        m0 = js(other, "window.uvms.waypoints.length")
+        box = other.locator("#view3d").bounding_box()
+        other.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        wait_js(other, f"window.uvms.waypoints.length === {m0 + 1}", 20, "op2's pick on op2's page")
+        time.sleep(1.0)  # 50 frames later: had the pick leaked, the pilot's page would have it
+        assert js(page, "window.uvms.waypoints.length") == n0
+        assert js(page, "window.uvms.pickedSeq") == seq0
+    finally:
+        other.context.close()
+
+
 def view_3d(page, on: bool) -> None:
     """The 3D view on (for a picture) or off: software WebGL takes the shared CPU from the console
     server, whose lease and frames the other tests watch."""

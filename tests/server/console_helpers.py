@@ -230,8 +230,10 @@ class ConsoleSystem:
         if not self.with_controller:
             return self
         common = ["--scenario", self.scenario, "--duration", str(self.duration_s)]
+        # normal priority: at SCHED_FIFO (its default) the lockstep loop would take the CPU from
+        # the browser's software WebGL, and the tests here watch the page, not the loop's deadlines
         self._spawn("controller", [str(UVMS), "controller", *common, *(["--arm"] if self.arm else []),
-                                   *self._bus()])
+                                   "--rt-priority", "off", *self._bus()])
         self.wait(lambda s: s["links"]["controller_alive"], 60.0, "controller alive")
         if self.with_plant:
             self.start_plant()

@@ -52,12 +52,44 @@ def test_the_scene_draws_the_state(scene):
     assert len(scene.path.points) == 239
 
 
-def test_a_click_on_the_panel_picks_a_waypoint(scene):
-    ev = types.SimpleNamespace(ray_origin=(-1.0, 0.0, 0.0), ray_direction=(1.0, 0.02, -0.01))
+def test_a_click_on_the_panel_picks_a_waypoint_for_the_clicking_session_only(scene):
+    whose = {1: "alice", 2: "bob"}  # viser client id -> login session (the proxy's table, in the app)
+    scene.session_of_client = whose.get
+    ev = types.SimpleNamespace(ray_origin=(-1.0, 0.0, 0.0), ray_direction=(1.0, 0.02, -0.01), client_id=1)
     scene._on_panel_click(ev)
-    assert scene.picked == [pytest.approx((0.02, -0.01))] and scene.picked_seq == 1
-    scene.clear_picked()
-    assert scene.picked == [] and scene.picked_seq == 2
+    assert scene.picks_for("alice") == (1, [pytest.approx((0.02, -0.01))])
+    assert scene.picks_for("bob") == (0, [])
+    scene._on_panel_click(types.SimpleNamespace(ray_origin=(-1.0, 0.0, 0.0), ray_direction=(1.0, 0.0, 0.03),
+                                                client_id=2))
+    assert scene.picks_for("bob") == (1, [pytest.approx((0.0, 0.03))]) and scene.picks_for("alice")[0] == 1
+    # a connection no session opened (viser's port reached directly on 127.0.0.1) picks nothing
+    scene._on_panel_click(types.SimpleNamespace(ray_origin=(-1.0, 0.0, 0.0), ray_direction=(1.0, 0.0, 0.0),
+                                                client_id=7))
+    assert scene.picks_for("alice")[0] == 1 and scene.picks_for("bob")[0] == 1
+    scene.clear_picked("alice")
+    assert scene.picks_for("alice") == (2, []) and len(scene.picks_for("bob")[1]) == 1
+
+
+def test_a_camera_preset_moves_only_its_sessions_views(scene):
+    class Cam:
+        position = look_at = None
+
+    class Client:
+        def __init__(self, cid):
+            self.client_id, self.camera = cid, Cam()
+
+        def atomic(self):
+            import contextlib
+
+            return contextlib.nullcontext()
+
+    clients = {1: Client(1), 2: Client(2), 3: Client(3)}
+    scene.server.get_clients = lambda: clients
+    scene.session_of_client = {1: "alice", 2: "bob", 3: "alice"}.get
+    assert scene.set_camera("panel", "alice") == 2
+    pos, look = scene._preset("panel")
+    assert clients[1].camera.position == pos and clients[3].camera.look_at == look
+    assert clients[2].camera.position is None  # bob's view did not move
 
 
 def test_viser_listens_on_loopback_only(scene):
@@ -66,6 +98,6 @@ def test_viser_listens_on_loopback_only(scene):
 
 def test_camera_presets(scene):
     for name in scene.PRESETS:
-        scene.set_camera(name)  # no client connected: nothing to move, no error
+        assert scene.set_camera(name, "nobody") == 0  # no client connected: nothing to move, no error
     with pytest.raises(ValueError, match="unknown camera preset"):
-        scene.set_camera("selfie")
+        scene.set_camera("selfie", "nobody")

@@ -157,3 +157,17 @@ def test_a_stalled_client_never_freezes_the_others():
     assert slow_got == [0]  # took one frame, then hung
     assert slow.queue.qsize() == 4 and slow.dropped == 200 - 1 - 4
     assert list(slow.queue._queue) == [196, 197, 198, 199]  # the newest kept, the oldest dropped
+
+
+def test_each_client_can_get_its_own_copy_of_a_frame():
+    """Fanout.publish(frame, own): what each session alone may see (its picked waypoints) rides on
+    its own copy; the others get theirs, and clients of one session the same."""
+
+    async def scenario():
+        fan = Fanout(maxsize=4)
+        a1, a2, b = fan.add("a1", session="alice"), fan.add("a2", session="alice"), fan.add("b", session="bob")
+        fan.publish("f", lambda c: f"f+{c.session}")
+        fan.publish("g")
+        return [[c.queue.get_nowait() for _ in range(2)] for c in (a1, a2, b)]
+
+    assert asyncio.run(scenario()) == [["f+alice", "g"], ["f+alice", "g"], ["f+bob", "g"]]
