@@ -199,6 +199,22 @@ def _forward_console(out, stream, started: threading.Event) -> None:
     started.set()  # the server ended before listening: do not wait for it
 
 
+def _supervised() -> None:
+    """What `uvms up` starts runs in its own process group, so that a terminal's Ctrl-C (sent to
+    the whole foreground group, once per press) reaches `uvms up` alone, which stops each process
+    once and in order. A second press then no longer kills processes that are already closing.
+    Should `uvms up` itself die, Linux sends them SIGTERM (PR_SET_PDEATHSIG), so no orphan keeps
+    running."""
+    os.setpgid(0, 0)
+    try:
+        import ctypes
+        import ctypes.util
+
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").prctl(1, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the process group alone
+        pass
+
+
 def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, duration: float | None,
        status_every_s: float = 1.0, stream=sys.stdout, users_file: str | None = None,
        realtime: bool = True) -> int:
@@ -239,10 +255,11 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
     stopping = threading.Event()
     _stop_on_signals(stopping.set)
     try:
-        procs.append(subprocess.Popen(cmd + ["controller", *common, *busargs, "--arm"], env=env))
+        procs.append(subprocess.Popen(cmd + ["controller", *common, *busargs, "--arm"], env=env,
+                                      preexec_fn=_supervised))
         watcher.wait_for_peers(1, timeout_s=10.0)
         procs.append(subprocess.Popen(cmd + ["sim", *common, *busargs]
-                                      + (["--lockstep"] if lockstep else []), env=env))
+                                      + (["--lockstep"] if lockstep else []), env=env, preexec_fn=_supervised))
         # the console (server/, its own process): port 8765, or any free one when taken
         from uvms.cli import _parse_sets
         from uvms.scenario import load_scenario, with_overrides
@@ -252,7 +269,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
             port = 8765 if probe.connect_ex(("127.0.0.1", 8765)) != 0 else free_port()
         console = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", json.dumps(desc),
                                     "--port", str(port), *busargs, *(["--users", str(users_file)] if users_file else [])],
-                                   env=env, stdout=subprocess.PIPE, text=True)
+                                   env=env, stdout=subprocess.PIPE, text=True, preexec_fn=_supervised)
         procs.append(console)
         listening = threading.Event()
         threading.Thread(target=_forward_console, args=(console.stdout, stream, listening), daemon=True,

@@ -273,17 +273,57 @@ def test_uvms_up_starts_and_stops_cleanly_with_no_process_left(tmp_path):
         r = httpx.post(url + "/api/login", json={"username": "admin", "password": password}, timeout=10)
         assert r.status_code == 200 and r.json()["must_change_password"] is True
         assert password not in users.read_text()
-        proc.send_signal(signal.SIGINT)
+        children = _children(proc.pid)
+        assert len(children) == 3  # controller, plant, console
+        # Ctrl-C pressed twice, as a terminal sends it: to the whole foreground process group
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        os.killpg(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0, err
-    assert "uvms up: stopped" in out
-    # nothing of the process group survives
-    time.sleep(0.5)
-    leftovers = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True)
-    assert leftovers.stdout.strip() == ""
+    # each process was stopped once, by `uvms up`, and ended cleanly: no death by the second press
+    assert "uvms up: stopped (exit codes [0, 0, 0])" in out, out[-2000:]
+    assert "Traceback" not in err, err
+    assert wait_for(lambda: not any(_alive(c) for c in children), 10.0), "a process of uvms up survived"
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_the_processes_of_a_killed_uvms_up_do_not_outlive_it(tmp_path):
+    """SIGKILL of `uvms up` (no chance to stop anything): its processes, in their own process
+    groups, get SIGTERM from the kernel (PR_SET_PDEATHSIG) and end."""
+    proc = subprocess.Popen([str(UVMS), "up", "--scenario", "tank", "--duration", "60", "--users",
+                             str(tmp_path / "users.toml")], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True, env=ENV, start_new_session=True, cwd=tmp_path)
+    children: list[int] = []
+    try:
+        assert wait_for(lambda: len(_children(proc.pid)) == 3, 60.0, 0.1), "uvms up did not start its processes"
+        children = _children(proc.pid)
+        for line in proc.stdout:  # the console listens: every process is past its start
+            if line.startswith("uvms up: console at"):
+                break
+        proc.kill()
+        proc.wait(timeout=10)
+        assert wait_for(lambda: not any(_alive(c) for c in children), 20.0, 0.1), \
+            [c for c in children if _alive(c)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for c in children:
+            if _alive(c):
+                os.kill(c, signal.SIGKILL)
 
 
 def _threads(pid: int) -> list[tuple[str, int, int, set[int]]]:
