@@ -73,6 +73,27 @@ def rendezvous(port):
     return BusNode(BusConfig.local(port))
 
 
+class Loop:
+    """A controller and a plant as processes on a private rendezvous held by the test, with a
+    Collector of ``topics``; on exit both are stopped (their (stdout, stderr) in ``outs``)."""
+
+    def __init__(self, topics, ctrl_args, plant_args):
+        self.port = free_port()
+        self.hub = rendezvous(self.port)
+        self.col = Collector(self.port, topics=topics)
+        self.ctrl = spawn("controller", *ctrl_args, port=self.port)
+        self.plant = spawn("sim", *plant_args, port=self.port)
+        self.outs = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.outs = stop(self.plant, self.ctrl)
+        self.col.close()
+        self.hub.close()
+
+
 def stop(*procs):
     for p in procs:
         if p.poll() is None:
@@ -122,12 +143,9 @@ def test_lockstep_over_the_bus_equals_the_offline_run():
 
 
 def test_sigkill_of_the_controller_puts_the_plant_safe_within_the_timeout():
-    port = free_port()
-    hub = rendezvous(port)
-    col = Collector(port, topics=("events", "truth", "command"))
-    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
-    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
-    try:
+    with Loop(("events", "truth", "command"), ("--scenario", "tank", "--arm"),
+              ("--scenario", "tank", "--duration", "30")) as lp:
+        col, ctrl = lp.col, lp.ctrl
         assert col.wait(lambda: len(col.got["command"]) > 500), "no closed loop"
         t_kill = time.monotonic()
         ctrl.send_signal(signal.SIGKILL)
@@ -144,19 +162,12 @@ def test_sigkill_of_the_controller_puts_the_plant_safe_within_the_timeout():
         with col.lock:
             u = np.array(col.got["truth"][-1].u_thrust_N)
         assert np.max(np.abs(u)) < 1.0
-    finally:
-        stop(plant, ctrl)
-        col.close()
-        hub.close()
 
 
 def test_sigkill_of_the_plant_is_seen_by_the_controller():
-    port = free_port()
-    hub = rendezvous(port)
-    col = Collector(port, topics=("events", "telemetry"))
-    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
-    plant = spawn("sim", "--scenario", "tank", "--duration", "30", port=port)
-    try:
+    with Loop(("events", "telemetry"), ("--scenario", "tank", "--arm"),
+              ("--scenario", "tank", "--duration", "30")) as lp:
+        col, plant = lp.col, lp.plant
         assert col.wait(lambda: len(col.got["telemetry"]) > 20)
         plant.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
@@ -168,10 +179,6 @@ def test_sigkill_of_the_plant_is_seen_by_the_controller():
         n_tel = len(col.got["telemetry"])
         time.sleep(0.3)
         assert len(col.got["telemetry"]) == n_tel  # no state, no telemetry: nothing stale invented
-    finally:
-        stop(plant, ctrl)
-        col.close()
-        hub.close()
 
 
 def test_bad_messages_are_counted_ignored_and_reported():
@@ -345,12 +352,8 @@ def _threads(pid: int) -> list[tuple[str, int, int, set[int]]]:
 def test_real_time_processes_run_every_thread_at_sched_fifo_and_say_so():
     """uvms sim in real time: SCHED_FIFO 50 on the first CPU; uvms controller: 49 on any. Every
     thread, Zenoh's runtime threads included (they carry the states and commands), inherits it."""
-    port = free_port()
-    hub = rendezvous(port)
-    col = Collector(port, topics=("command",))
-    ctrl = spawn("controller", "--scenario", "tank", "--arm", port=port)
-    plant = spawn("sim", "--scenario", "tank", "--duration", "4", port=port)
-    try:
+    with Loop(("command",), ("--scenario", "tank", "--arm"), ("--scenario", "tank", "--duration", "4")) as lp:
+        col, ctrl, plant = lp.col, lp.ctrl, lp.plant
         assert col.wait(lambda: len(col.got["command"]) > 200), "no closed loop"
         mine = sorted(os.sched_getaffinity(0))
         first = {mine[0]} if len(mine) >= 2 else set(mine)
@@ -365,26 +368,16 @@ def test_real_time_processes_run_every_thread_at_sched_fifo_and_say_so():
         line = [l for l in out.splitlines() if l.startswith("plant: ")][-1]
         assert line.endswith(f"stale (SCHED_FIFO 50 on {cpu})" if cpu else "stale (SCHED_FIFO 50 on"), line
         assert "refused" not in err
-    finally:
-        stop(plant, ctrl)
-        col.close()
-        hub.close()
 
 
 def test_lockstep_and_rt_priority_off_keep_normal_priority():
-    port = free_port()
-    hub = rendezvous(port)
-    col = Collector(port, topics=("command",))
-    ctrl = spawn("controller", "--scenario", "tank", "--arm", "--rt-priority", "off", port=port)
-    plant = spawn("sim", "--scenario", "tank", "--duration", "1", "--lockstep", port=port)
-    try:
+    with Loop(("command",), ("--scenario", "tank", "--arm", "--rt-priority", "off"),
+              ("--scenario", "tank", "--duration", "1", "--lockstep")) as lp:
+        col, ctrl, plant = lp.col, lp.ctrl, lp.plant
         assert col.wait(lambda: len(col.got["command"]) > 100), "no closed loop"
         for pid in (plant.pid, ctrl.pid):
             assert {t[1] for t in _threads(pid)} == {0}  # SCHED_OTHER, every thread
         out, _ = plant.communicate(timeout=60)
         assert "0 deadline misses" in out and "(normal priority on " in out  # lockstep has no deadline
-    finally:
-        (cout, cerr), = stop(ctrl)
-        col.close()
-        hub.close()
+    (_, _), (cout, cerr) = lp.outs
     assert "refused" not in cerr and "telemetry (normal priority on " in cout, (cout, cerr)
