@@ -13,8 +13,9 @@ server dropped for them (drop-oldest queues); for both runs, the real-time loop'
 (a control sample that overran its period, as ``uvms bench bus`` counts them) and the samples the
 plant's watchdog had to make safe (goal: no more with the clients than without), and the
 machine's floor (``uvms.bus.bench.machine_floor``: the misses of a loop that does no work, which
-no scheduling removes). Benchmarks
-measure; tests never assert times. The machine is shared: run it on a quiet one.
+no scheduling removes). The plant and the controller take their default scheduling (SCHED_FIFO
+when allowed, bus/sched.py); each phase reports what they got. Benchmarks measure; tests never
+assert times. The machine is shared: run it on a quiet one.
 
 The console runs behind its login (docs/security.md): the bench writes a throwaway users file
 with one viewer into its temporary directory, logs in with httpx and gives the clients that
