@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from uvms.nodes import console_description
 from uvms.scenario import load_scenario
-from uvms.server.bench import bench_console
+from uvms.server.bench import bench_console, parse_plant_summary
 
 
 def test_bench_console_reports_per_client_delivery_and_deadline_misses_with_and_without():
@@ -20,3 +20,23 @@ def test_bench_console_reports_per_client_delivery_and_deadline_misses_with_and_
     assert [p["clients"] for p in r["phases"]] == [0, 3]
     assert r["without_clients"]["deadline_misses"] == r["phases"][0]["deadline_misses"]
     assert r["with_clients"]["samples"] == r["phases"][1]["samples"]
+    # what the plant and the controller got, per phase, and the machine's floor
+    for p in r["phases"]:
+        assert p["plant_scheduling"].startswith(("SCHED_FIFO 50 on ", "normal priority on "))
+        assert p["controller_scheduling"].startswith(("SCHED_FIFO 49 on ", "normal priority on "))
+    assert r["machine_floor"]["wakeups"] == 3000 and r["realtime"] is True
+
+
+def test_the_plant_summary_is_read_back_field_by_field():
+    line = ("plant: 20001 samples, 35 safe, 19951 commands, 45 deadline misses, worst 9.312 ms late, "
+            "35 stale (SCHED_FIFO 50 on CPU 0)")
+    assert parse_plant_summary("noise\n" + line + "\n") == {
+        "samples": 20001, "deadline_misses": 45, "miss_fraction": 0.00225, "safe_samples": 35,
+        "commands": 19951, "worst_late_ms": 9.312, "stale_commands": 35, "plant_scheduling": "SCHED_FIFO 50 on CPU 0"}
+    lockstep = parse_plant_summary("plant: 1001 samples, 0 safe, 1001 commands, 0 deadline misses, 0 stale "
+                                   "(normal priority on CPUs 0-1)")
+    assert "worst_late_ms" not in lockstep and lockstep["plant_scheduling"] == "normal priority on CPUs 0-1"
+    import pytest
+
+    with pytest.raises(RuntimeError, match="no plant summary"):
+        parse_plant_summary("plant: crashed")
