@@ -54,6 +54,7 @@ from .transforms import L_matrix, orientation_error
 
 __all__ = [
     "ApproachParams",
+    "approach_params",
     "ApproachState",
     "ApproachTelemetry",
     "Phase",
@@ -138,6 +139,17 @@ class ApproachParams:
         for name in ("margin_N", "target_force_N"):
             if getattr(self, name) is not None:
                 st(name, _pos(name, getattr(self, name), zero_ok=name == "margin_N"))
+
+
+def approach_params(cfg, speed_mps: float | None = None) -> ApproachParams:
+    """The ApproachParams of a scenario's ``[controller.approach]`` (controller.config.ApproachConfig;
+    "auto" -> None, resolved by ApproachParams); ``speed_mps`` overrides its speed when given."""
+    d = {k: (None if v == "auto" else v) for k, v in cfg.model_dump().items()}
+    if speed_mps is not None:
+        d["speed_mps"] = speed_mps
+        if cfg.speed_limit_mps == "auto":
+            d["speed_limit_mps"] = None
+    return ApproachParams(**d)
 
 
 def contact_window(P: PPCParams, A: ApproachParams, f_d_N: float) -> tuple[float, float]:

@@ -38,6 +38,7 @@ __all__ = [
     "GainsConfig",
     "ControllerConfig",
     "ControllerSettings",
+    "ApproachConfig",
     "DEFAULT_ENVELOPES",
     "ControllerMode",
     "BreachAction",
@@ -45,6 +46,7 @@ __all__ = [
 
 from uvms.bus.typed import (  # noqa: E402  (shared with sim.config, see bus/typed.py)
     Finite,
+    _bounded,
     NonNegative,
     Positive,
     Tilt,
@@ -435,6 +437,62 @@ def _gains_tag(v: Any) -> str | None:
     return None
 
 
+_Auto = Literal["auto"]
+_Fraction = _bounded(gt=0.0, lt=1.0)
+
+
+class ApproachConfig(_Section):
+    """``[controller.approach]``: the guarded approach that ``arm`` starts when there is no usable
+    contact (docs/method.md section 13, controller/approach.py). It moves the tool along the
+    panel normal until the force has stayed inside the contact window for ``dwell_s``, then the
+    law starts there. The window lies inside [performance]'s force_min_N and force_max_N."""
+
+    speed_mps: Positive = 0.02  # type: ignore[valid-type]
+    """Bound of the commanded speed along the normal, m/s; > 0. It slows down as the force builds
+    up. Default 0.02."""
+    max_distance_m: Positive = 0.25  # type: ignore[valid-type]
+    """Longest travel along the normal from the start, m; > 0 (a guard). Default 0.25."""
+    max_time_s: Union[_Auto, Positive] = "auto"  # type: ignore[valid-type]
+    """Longest approach, s; > 0, or "auto": 2 max_distance_m / speed_mps + 5 s. Default "auto"."""
+    dwell_s: Positive = 0.1  # type: ignore[valid-type]
+    """How long the force must stay inside the contact window, s; > 0. Default 0.1."""
+    margin_N: Union[_Auto, NonNegative] = "auto"  # type: ignore[valid-type]
+    """Margin of the contact window on each side, N; >= 0, or "auto": 10 % of the window.
+    Default "auto"."""
+    target_force_N: Union[_Auto, Positive] = "auto"  # type: ignore[valid-type]
+    """Force at which the move would come to rest, N; > 0, or "auto": the window's middle.
+    Default "auto"."""
+    speed_limit_mps: Union[_Auto, Positive] = "auto"  # type: ignore[valid-type]
+    """Measured tool speed toward the panel that stops the approach, m/s; > speed_mps, or "auto":
+    2 speed_mps (a guard). Default "auto"."""
+    lateral_tolerance_m: Positive = 0.05  # type: ignore[valid-type]
+    """Drift in y or z from the start that stops the approach, m; > 0 (a guard). Default 0.05."""
+    orientation_tolerance: Positive = 0.15  # type: ignore[valid-type]
+    """|e_o| (eq. 8c, about radians) against the start's orientation that stops the approach;
+    > 0 (a guard). Default 0.15."""
+    hold_gain_per_s: Positive = 1.0  # type: ignore[valid-type]
+    """Gain of the y, z and orientation hold during the approach, 1/s; > 0. Default 1."""
+    hold_window_fraction: _Fraction = 0.5  # type: ignore[valid-type]
+    """y and z are held at the start, kept within this fraction of the law's start window
+    (-M_lower, M_upper) around the path reference; in (0, 1). Default 0.5."""
+    force_filter_hz: NonNegative = 10.0  # type: ignore[valid-type]
+    """Cut-off of the approach's own force filter, Hz; >= 0 (0: none). Default 10."""
+    settle_s: NonNegative = 0.5  # type: ignore[valid-type]
+    """The speed and drift guards start after this, s; >= 0 (the vehicle may still be moving
+    when the approach starts). Default 0.5."""
+    stop_speed_mps: Positive = 0.005  # type: ignore[valid-type]
+    """A stopping approach is over below this tool speed, m/s; > 0. Default 0.005."""
+    stop_time_s: Positive = 1.0  # type: ignore[valid-type]
+    """... or after this long, s; > 0. Default 1."""
+
+    @model_validator(mode="after")
+    def _speeds(self) -> ApproachConfig:
+        if self.speed_limit_mps != "auto" and self.speed_limit_mps <= self.speed_mps:
+            raise _rules([("speed_limit_mps", f"must be > speed_mps ({_num(self.speed_mps)}), "
+                                               f"got {self.speed_limit_mps!r}")])
+        return self
+
+
 class ControllerConfig(_Section):
     """``[controller]``: which law runs and how it treats its measurements and breaches."""
 
@@ -475,6 +533,10 @@ class ControllerConfig(_Section):
     """What the controller does when a normalised error reaches its bound: "hold" (keep station,
     zero the interaction), "retract" (back away from the panel) or "disarm" (zero effort).
     Default "retract"."""
+
+    approach: ApproachConfig = Field(default_factory=ApproachConfig)
+    """``[controller.approach]``: the guarded approach to the panel. Default: every key at its
+    default."""
 
 
 class ControllerSettings(_Section):

@@ -18,8 +18,9 @@ initialisation infeasible on the force channel) starts the guarded approach
 (``controller.approach``) instead: Commands carry mode "approach" (armed) and Telemetry
 ``controller_state`` "approach" while it runs; at contact the law is re-initialised at that sample
 and the controller is armed; a failed approach (a guard) disarms with an alarm. Each transition is
-an Event of kind "recovery". ``approach`` (an ``ApproachParams``; the band is always taken from
-``[performance]``) or the environment variable ``UVMS_APPROACH_SPEED_MPS`` sets the speed.
+an Event of kind "recovery". Its settings: ``approach`` (an ``ApproachParams``), else the
+scenario's ``[controller.approach]``, whose speed the environment variable
+``UVMS_APPROACH_SPEED_MPS`` overrides; the band is always taken from ``[performance]``.
 """
 
 from __future__ import annotations
@@ -49,8 +50,8 @@ from uvms.bus.messages import (
 )
 from uvms.bus.session import BusConfig, BusNode
 
-from .approach import ApproachParams, approach_init, approach_step, contact_problem
-from .config import ControllerSettings, ReferenceConfig
+from .approach import ApproachParams, approach_init, approach_params, approach_step, contact_problem
+from .config import ApproachConfig, ControllerSettings, ReferenceConfig
 from .kinematics import quat_to_rot, tool_pose
 from .law import Law
 from .params import apply_changes, check_live_change, envelope_check, flatten, force_band_check
@@ -90,14 +91,15 @@ def pilot_timeout_from_env(environ=None) -> float:
 APPROACH_SPEED_ENV = "UVMS_APPROACH_SPEED_MPS"
 
 
-def approach_from_env(environ=None) -> ApproachParams:
-    """The approach's parameters: the defaults, with ``UVMS_APPROACH_SPEED_MPS`` (m/s, > 0) as the
-    speed if set."""
+def approach_from_env(environ=None, cfg=None) -> ApproachParams:
+    """The approach's parameters: the scenario's ``[controller.approach]`` (``cfg``; None: every
+    key at its default), with ``UVMS_APPROACH_SPEED_MPS`` (m/s, > 0) as the speed if set."""
+    cfg = ApproachConfig() if cfg is None else cfg
     text = (os.environ if environ is None else environ).get(APPROACH_SPEED_ENV, "").strip()
     if not text:
-        return ApproachParams()
+        return approach_params(cfg)
     try:
-        return ApproachParams(speed_mps=float(text))
+        return approach_params(cfg, speed_mps=float(text))
     except ValueError as exc:
         raise ValueError(f"{APPROACH_SPEED_ENV}: expected a speed in m/s > 0, got {text!r} ({exc})") from None
 
@@ -149,7 +151,8 @@ class ControllerNode:
         self.pilot_timeout_s = (pilot_timeout_from_env() if pilot_timeout_s is None
                                 else _check_pilot_timeout(pilot_timeout_s, "pilot_timeout_s"))
         self._pilot: PilotSeen | None = None
-        self.approach_params = approach_from_env() if approach is None else approach
+        self.approach_params = (approach_from_env(cfg=settings.controller.approach) if approach is None
+                                else approach)
         self._ast = None  # the approach's state while approaching (controller.approach)
         self.sup = Supervisor("armed", "armed at start") if arm else Supervisor()
         self.stats = ControllerNodeStats()

@@ -332,3 +332,25 @@ def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the
     assert mode == "tracking" and e_start is not None
     assert rows and rows[-1][0] >= t_hand + 4.0 - 1e-9
     assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []
+
+
+def test_the_scenarios_approach_section_reaches_the_params_strictly():
+    """[controller.approach]: every key maps to ApproachParams ("auto" resolved there), a bad key
+    or value names itself and its rule."""
+    from uvms.controller.approach import approach_params
+    from uvms.controller.config import ApproachConfig
+    from uvms.scenario import ScenarioError, loads_scenario
+
+    s = loads_scenario("[controller.approach]\nspeed_mps = 0.03\nmax_time_s = 12.0\ndwell_s = 0.2\n")
+    A = approach_params(s.controller.approach)
+    assert (A.speed_mps, A.max_time_s, A.dwell_s, A.speed_limit_mps) == (0.03, 12.0, 0.2, 0.06)
+    assert approach_params(ApproachConfig()) == ApproachParams()  # the defaults agree
+    # the speed override (UVMS_APPROACH_SPEED_MPS) keeps an "auto" limit at twice the new speed
+    assert approach_params(ApproachConfig(), speed_mps=0.05).speed_limit_mps == pytest.approx(0.1)
+    for text, why in (("speed = 1", "controller.approach.speed: unknown key"),
+                      ("speed_mps = -0.01", "controller.approach.speed_mps: must be"),
+                      ("hold_window_fraction = 1.0", "controller.approach.hold_window_fraction: must be strictly between 0 and 1"),
+                      ("speed_mps = 0.05\nspeed_limit_mps = 0.04", "controller.approach.speed_limit_mps: must be > speed_mps (0.05)")):
+        with pytest.raises(ScenarioError) as e:
+            loads_scenario("[controller.approach]\n" + text + "\n")
+        assert why in str(e.value), str(e.value)

@@ -344,3 +344,13 @@ def test_approach_speed_setting():
     for bad in ("0", "-0.1", "fast", "nan"):
         with pytest.raises(ValueError, match="UVMS_APPROACH_SPEED_MPS"):
             approach_from_env({"UVMS_APPROACH_SPEED_MPS": bad})
+
+
+def test_the_node_takes_the_scenarios_approach_and_the_env_overrides_its_speed():
+    from uvms.controller.config import ApproachConfig
+    from uvms.controller.node import approach_from_env
+
+    cfg = ApproachConfig(speed_mps=0.01, max_distance_m=0.1)
+    assert (approach_from_env({}, cfg).speed_mps, approach_from_env({}, cfg).max_distance_m) == (0.01, 0.1)
+    both = approach_from_env({"UVMS_APPROACH_SPEED_MPS": "0.03"}, cfg)
+    assert (both.speed_mps, both.max_distance_m) == (0.03, 0.1)
