@@ -26,7 +26,7 @@ SNDBUF_BYTES = 256 * 1024
 def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: Path | None = None,
           viser: bool = True, frame_hz: float = 50.0, record: bool = True, stream=sys.stdout,
           users_file: Path | None = None, audit_file: Path = Path("runs/audit.jsonl"), lease_s: float = 3.0,
-          allowed_origins: tuple[str, ...] = (), secure_cookies: bool = False) -> int:
+          takeover_s: float = 15.0, allowed_origins: tuple[str, ...] = (), secure_cookies: bool = False) -> int:
     import uvicorn
 
     from .app import create_app
@@ -48,7 +48,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         # every state in which the controller sends effort (approach: the recovery move)
         return tel is not None and tel.controller_state in ("armed", "breach-safe", "approach")
 
-    sec = Security(users, audit, lease_s=lease_s, secure_cookies=secure_cookies, allowed_origins=allowed_origins,
+    sec = Security(users, audit, lease_s=lease_s, request_s=takeover_s, secure_cookies=secure_cookies, allowed_origins=allowed_origins,
                    sim_time=console.sim_time, armed=armed, on_lease_change=console.pilot_changed,
                    disarm=lambda by, lease, wait: console.send_op("disarm", by, wait_s=3.0 if wait else 0.0,
                                                                   lease=lease))
@@ -151,6 +151,9 @@ def main(argv=None) -> int:
                    help="the append-only audit log, JSON lines (default runs/audit.jsonl)")
     p.add_argument("--lease-s", type=_positive, default=3.0, metavar="S",
                    help="a pilot lease not renewed for S seconds expires and the robot is disarmed (default 3)")
+    p.add_argument("--takeover-s", type=_positive, default=15.0, metavar="S",
+                   help="a takeover request the pilot does not answer within S seconds lapses; the pilot keeps "
+                        "control (default 15)")
     p.add_argument("--allowed-origin", action="append", default=[], metavar="ORIGIN",
                    help="another origin (scheme://host[:port]) whose pages may use this console, e.g. a "
                         "reverse proxy's public address; repeatable")
@@ -187,7 +190,7 @@ def main(argv=None) -> int:
         return serve(bus, desc, host=args.host, port=args.port, recordings_dir=Path(args.recordings),
                      viser=not args.no_3d, frame_hz=args.frame_hz, record=not args.no_record,
                      users_file=Path(args.users) if args.users else None, audit_file=Path(args.audit),
-                     lease_s=args.lease_s, allowed_origins=tuple(args.allowed_origin),
+                     lease_s=args.lease_s, takeover_s=args.takeover_s, allowed_origins=tuple(args.allowed_origin),
                      secure_cookies=args.secure_cookies)
     except UserError as e:  # a broken users file
         print(f"uvms console: {e}", file=sys.stderr)

@@ -313,7 +313,7 @@ class Security:
         self._lease_audit(c, "lease request" if o.kind == "pending" else "lease grant", o)
         if o.kind == "granted":
             return 200, {"granted": True, "pilot": view["pilot"]}
-        return 202, {"granted": False, "pending": True, "text": o.text}
+        return 202, {"granted": False, "pending": True, "text": o.text, "lapses_in_s": self.lease.request_s}
 
     def lease_answer(self, c: Caller, accept: bool) -> dict:
         with self.lock:

@@ -708,7 +708,8 @@ $("takeover-keep").addEventListener("click", () => answerRequest(false));
 async function leaseCall(path, okText) {
   const res = await api("POST", path, {});
   if (res.status === 202 || (res.data && res.data.pending)) {
-    result("control-result", "warn", `${res.data.text || "asked the pilot"}: waiting for the answer (it lapses after 15 s)`);
+    const lapse = res.data && res.data.lapses_in_s != null ? ` (it lapses after ${Math.round(res.data.lapses_in_s)} s)` : "";
+    result("control-result", "warn", `${res.data.text || "asked the pilot"}: waiting for the answer${lapse}`);
   } else if (res.ok) {
     const disarmed = res.data && res.data.disarmed ? ` (disarmed first: ${res.data.disarmed.text || "done"})` : "";
     result("control-result", "ok", okText + disarmed);

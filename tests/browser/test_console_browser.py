@@ -46,8 +46,9 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.g
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
+    # a takeover request waits 60 s for its answer: a picture of it can take 15 s on a busy machine
     with started_system(tmp_path_factory.mktemp("browser"), scenario="tank", viser=True, record=True,
-                        lease_s=LEASE_S) as s:
+                        lease_s=LEASE_S, takeover_s=60.0) as s:
         yield s
 
 
@@ -669,8 +670,8 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
     assert enabled == {"estop", "preview", "camera", "take"}, enabled
     assert "op is in control" in op2.locator("#arm").get_attribute("title")
     op2.click("#take-control")
-    wait_js(op2, "document.querySelector('#control-result').textContent.includes('waiting for the answer')", 10,
-            "op2 told it asked")
+    wait_js(op2, "document.querySelector('#control-result').textContent.includes('waiting for the answer (it lapses after 60 s)')",
+            10, "op2 told it asked, and for how long")
     page.locator("#takeover").wait_for(state="visible", timeout=10_000)
     assert "op2 asks for control" in page.locator("#takeover").inner_text()
     assert not js(op2, "window.uvms.holding")
@@ -681,6 +682,17 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
     assert js(op2, "window.uvms.holding") and not js(page, "window.uvms.holding")
     assert page.locator("#arm").is_disabled() and page.locator("#take-control").is_enabled()
     assert op2.locator("#arm").is_enabled() and op2.locator("#release-control").is_enabled()
+    # the other answer: op asks back, and op2 keeps control
+    page.click("#take-control")
+    op2.locator("#takeover").wait_for(state="visible", timeout=10_000)
+    assert "op asks for control" in op2.locator("#takeover").inner_text()
+    op2.click("#takeover-keep")
+    wait_js(op2, "document.querySelector('#control-result').textContent.includes('You kept control')", 10, "op2 kept it")
+    op2.locator("#takeover").wait_for(state="hidden", timeout=10_000)
+    for pg in (page, op2):
+        wait_js(pg, "window.uvms.leaseRequest === null || window.uvms.leaseRequest === undefined", 10, "no request left")
+    assert js(op2, "window.uvms.holding") and not js(page, "window.uvms.holding")
+    assert js(page, "document.querySelector('#st-pilot').textContent") == "op2"
     viewer = PAGES.get("viewer")
     if viewer is not None:
         wait_js(viewer, "document.querySelector('#st-pilot').textContent === 'op2'", 10, "the viewer shows op2")

@@ -149,10 +149,11 @@ class ConsoleSystem:
                  viser: bool = True, record: bool = True, arm: bool = True, plant: bool = True,
                  extra_server_args: tuple[str, ...] = (), command_timeout_periods: float = 30.0,
                  lockstep: bool = True, users: dict[str, tuple[str, str]] | None = None,
-                 lease_s: float = 3.0, controller: bool = True):
+                 lease_s: float = 3.0, controller: bool = True, takeover_s: float = 15.0):
         self.workdir = Path(workdir)
         self.users = dict(self.USERS if users is None else users)
         self.lease_s = lease_s
+        self.takeover_s = takeover_s
         self.users_file = self.workdir / "users.toml"
         self.audit_file = self.workdir / "audit.jsonl"
         self._admin: Client | None = None
@@ -205,6 +206,7 @@ class ConsoleSystem:
         cmd = [sys.executable, "-m", "uvms.server", "--description", str(desc), "--port", str(self.http_port),
                "--recordings", str(self.recordings), "--listen", ep, "--connect", ep,
                "--users", str(self.users_file), "--audit", str(self.audit_file), "--lease-s", repr(self.lease_s),
+               "--takeover-s", repr(self.takeover_s),
                # the shipped --nice 10 yields the CPU to the control loop; on a test machine
                # saturated by the suite and a browser it starves the console for seconds, and the
                # tests watch the console's behaviour, not its priority

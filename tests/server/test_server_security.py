@@ -250,7 +250,8 @@ def test_two_operators_cannot_both_command_and_a_takeover_asks_the_holder(system
         assert r.status_code == 403 and r.json()["detail"]["code"] == "lease" and "op holds" in r.text
         # the takeover asks the holder, who refuses: nothing moves
         r = b.command("POST", "/api/lease/request")
-        assert r.status_code == 202 and r.json() == {"granted": False, "pending": True, "text": "asked op"}
+        assert r.status_code == 202 and r.json() == {"granted": False, "pending": True, "text": "asked op",
+                                                    "lapses_in_s": 15.0}
         st = system.status()
         assert st["pilot"]["user"] == "op" and st["pilot"]["client"] == a.client_id
         assert st["lease_request"]["user"] == "op2"
