@@ -151,6 +151,7 @@ class ControllerNode:
         self.pilot_timeout_s = (pilot_timeout_from_env() if pilot_timeout_s is None
                                 else _check_pilot_timeout(pilot_timeout_s, "pilot_timeout_s"))
         self._pilot: PilotSeen | None = None
+        self._approach_given = approach is not None  # else it follows [controller.approach], live too
         self.approach_params = (approach_from_env(cfg=settings.controller.approach) if approach is None
                                 else approach)
         self._ast = None  # the approach's state while approaching (controller.approach)
@@ -383,9 +384,15 @@ class ControllerNode:
                 running = self._last_inp is not None and self._t0 is not None
                 reasons = check_live_change(law.params, self._last_e if running else None,
                                             self._last_inp.t_s - self._t0 if running else None, new)
+            ap = self.approach_params
+            if law is not None and not reasons and not self._approach_given:
+                try:  # [controller.approach] changes take effect at the next approach
+                    ap = approach_from_env(cfg=new.controller.approach)
+                except ValueError as exc:
+                    reasons = [str(exc)]
             accepted = law is not None and not reasons
             if accepted:
-                self.settings, self.law = new, law
+                self.settings, self.law, self.approach_params = new, law, ap
             reply = self._reply(accepted, reasons)
         self.event("audit", "info" if accepted else "warning",
                    f"params set by {req.by or '?'}: {dict(req.changes)} "

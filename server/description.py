@@ -148,6 +148,22 @@ PARAMS: dict[str, dict] = {
     "controller.velocity_filter_hz": _p("Hz", 0.0, None, "low-pass on the measured velocities"),
     "controller.stiffness_bound_Npm": _p("N/m", 0.0, None, "panel stiffness bound for the gain design (\"auto\" or a number)"),
     "controller.breach_action": _p("", None, None, "what a breach does", ("hold", "retract", "disarm")),
+    # [controller.approach]: the guarded approach that arm starts off the panel (docs/scenario.md)
+    "controller.approach.speed_mps": _p("m/s", 0.0, None, "approach: bound of the speed along the normal"),
+    "controller.approach.max_distance_m": _p("m", 0.0, None, "approach guard: longest travel"),
+    "controller.approach.max_time_s": _p("s", 0.0, None, "approach guard: longest time (\"auto\" or a number)"),
+    "controller.approach.dwell_s": _p("s", 0.0, None, "approach: time inside the contact window before contact"),
+    "controller.approach.margin_N": _p("N", 0.0, None, "approach: margin of the contact window (\"auto\" or a number)"),
+    "controller.approach.target_force_N": _p("N", 0.0, None, "approach: force where the move comes to rest (\"auto\")"),
+    "controller.approach.speed_limit_mps": _p("m/s", 0.0, None, "approach guard: measured speed that stops it (\"auto\")"),
+    "controller.approach.lateral_tolerance_m": _p("m", 0.0, None, "approach guard: y or z drift"),
+    "controller.approach.orientation_tolerance": _p("-", 0.0, None, "approach guard: orientation drift |e_o|"),
+    "controller.approach.hold_gain_per_s": _p("1/s", 0.0, None, "approach: gain of the y, z, orientation hold"),
+    "controller.approach.hold_window_fraction": _p("-", 0.0, 1.0, "approach: share of the start window y, z keep to"),
+    "controller.approach.force_filter_hz": _p("Hz", 0.0, None, "approach: its force filter (0: none)"),
+    "controller.approach.settle_s": _p("s", 0.0, None, "approach: the speed and drift guards start after this"),
+    "controller.approach.stop_speed_mps": _p("m/s", 0.0, None, "approach: a stop is over below this speed"),
+    "controller.approach.stop_time_s": _p("s", 0.0, None, "approach: ... or after this long"),
 }
 
 

@@ -295,18 +295,27 @@ def test_a_click_in_another_sessions_3d_view_stays_in_that_session(system, brows
     n0, seq0 = js(page, "window.uvms.waypoints.length"), js(page, "window.uvms.pickedSeq")
     other = open_page(browser, system, "op2", with_3d=True)
     try:
+        # where to click, read before the view loads: its software rendering then holds the page's
+        # main thread, and every query of the page waits on it
+        view_3d(other, False)
+        box = other.locator("#view3d").bounding_box()
+        m0 = js(other, "window.uvms.waypoints.length")
         other.evaluate("() => { document.querySelector('#view3d').src = '/viser/'; }")
         wait_js(other, "[...(document.querySelector('#view3d').contentDocument || document).querySelectorAll('canvas')]"
                        ".some(c => c.width > 200 && c.height > 200)", 90, "op2's 3D canvas")
         time.sleep(3.0)  # viser counts a client once its first camera message is in
         # through the page's own handler: the software-rendered view holds the page's main
         # thread, and an actionability check waits on it
-        assert js(other, "window.uvms.api('POST', '/api/camera?preset=panel').then(r => r.data.views)") == 1
-        time.sleep(2.0)  # the camera's move reaches the browser with the next scene updates
-        m0 = js(other, "window.uvms.waypoints.length")
-        box = other.locator("#view3d").bounding_box()
-        other.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-        wait_js(other, f"window.uvms.waypoints.length === {m0 + 1}", 20, "op2's pick on op2's page")
+        for attempt in range(3):  # the camera's move reaches a software-rendered view slowly
+            assert js(other, "window.uvms.api('POST', '/api/camera?preset=panel').then(r => r.data.views)") == 1
+            time.sleep(3.0)
+            other.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            try:
+                wait_js(other, f"window.uvms.waypoints.length === {m0 + 1}", 30, "op2's pick on op2's page")
+                break
+            except AssertionError:
+                if attempt == 2:
+                    raise
         time.sleep(1.0)  # 50 frames later: had the pick leaked, the pilot's page would have it
         assert js(page, "window.uvms.waypoints.length") == n0
         assert js(page, "window.uvms.pickedSeq") == seq0

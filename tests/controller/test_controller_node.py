@@ -354,3 +354,17 @@ def test_the_node_takes_the_scenarios_approach_and_the_env_overrides_its_speed()
     assert (approach_from_env({}, cfg).speed_mps, approach_from_env({}, cfg).max_distance_m) == (0.01, 0.1)
     both = approach_from_env({"UVMS_APPROACH_SPEED_MPS": "0.03"}, cfg)
     assert (both.speed_mps, both.max_distance_m) == (0.03, 0.1)
+
+
+def test_a_live_approach_setting_takes_effect_at_the_next_approach(rig):
+    """controller.approach.* are live parameters (the console's form lists them): a change goes
+    through the scenario's rules and the next approach uses it; a refused one changes nothing."""
+    ask = lambda **ch: rig.bus.query("params", ParamsRequest(robot="uvms", t_s=0.0, op="set", by="test",  # noqa: E731
+                                                             changes=ch), timeout_s=20.0)
+    ok = ask(**{"controller.approach.speed_mps": 0.01, "controller.approach.max_time_s": 20.0})
+    assert ok.accepted and ok.params["controller.approach.speed_mps"] == 0.01
+    A = rig.ctrl._approach()
+    assert (A.speed_mps, A.max_time_s, A.speed_limit_mps) == (0.01, 20.0, 0.02)  # "auto" limit follows
+    bad = ask(**{"controller.approach.speed_limit_mps": 0.005})
+    assert not bad.accepted and "speed_limit_mps: must be > speed_mps (0.01)" in bad.reasons[0]
+    assert rig.ctrl._approach().speed_limit_mps == 0.02 and bad.params == ok.params
