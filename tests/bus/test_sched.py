@@ -85,7 +85,9 @@ def test_descriptions_name_policy_priority_and_cpus():
 
 
 @pytest.mark.skipif(not LINUX, reason="SCHED_FIFO and prctl are Linux's")
-@pytest.mark.skipif(not _may_fifo(), reason="this user may not take SCHED_FIFO (no CAP_SYS_NICE, rtprio 0)")
+# CI runs as root: there a refusal must fail the test, not skip it
+@pytest.mark.skipif(not _may_fifo() and not os.environ.get("CI"),
+                    reason="this user may not take SCHED_FIFO (no CAP_SYS_NICE, rtprio 0)")
 def test_fifo_is_granted_and_inherited_by_later_threads():
     cpus = sorted(os.sched_getaffinity(0))
     got = _child(_PROBE.format(prio=50, cpus="first"))

@@ -348,7 +348,8 @@ def _threads(pid: int) -> list[tuple[str, int, int, set[int]]]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's")
-@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE here")
+@pytest.mark.skipif(os.geteuid() != 0 and not os.environ.get("CI"),  # CI runs as root: it must run there
+                    reason="SCHED_FIFO needs root or CAP_SYS_NICE here")
 def test_real_time_processes_run_every_thread_at_sched_fifo_and_say_so():
     """uvms sim in real time: SCHED_FIFO 50 on the first CPU; uvms controller: 49 on any. Every
     thread, Zenoh's runtime threads included (they carry the states and commands), inherits it."""
