@@ -754,6 +754,16 @@ Engine = Callable[[], Any]
 _MAY_CHANGE = ("runs", "planned", "description", "uvms_version", "code_sha256")
 
 
+def _same_base(stored: Path, camp: Campaign) -> bool:
+    """Whether the base scenario stored in DIR/ is, read by today's code, the campaign's base:
+    a key added since with its default value changes the dump, not the scenario."""
+    try:
+        then = loads_scenario(stored.read_text(), str(stored))
+    except (OSError, ScenarioError):
+        return False
+    return dump_scenario(then) == dump_scenario(camp.base)
+
+
 def _prepare_dir(camp: Campaign, out_dir: Path, stream) -> None:
     """Create DIR, or check that it holds this campaign (only ``runs`` may change)."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -763,6 +773,9 @@ def _prepare_dir(camp: Campaign, out_dir: Path, stream) -> None:
         old = json.loads(path.read_text())
         diff = [k for k in sorted(set(old) | set(manifest)) if k not in _MAY_CHANGE
                 and old.get(k) != manifest.get(k)]
+        if diff == ["base_scenario_sha256"] and _same_base(out_dir / "scenario.toml", camp):
+            # Newer code wrote more keys (their defaults): the same scenario, read by today's loader.
+            diff = []
         if diff:
             raise ScenarioError([f"{out_dir}/ holds another campaign's results ({', '.join(diff)} differ); "
                                  "use another --out, or remove it"], camp.source)

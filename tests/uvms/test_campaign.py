@@ -297,6 +297,32 @@ def test_summary_exit_status_and_resume_with_a_fake_engine(tmp_path):
                      FakeEngine(), figures=False)
 
 
+def test_a_base_stored_by_older_code_resumes_unless_its_scenario_differs(tmp_path):
+    """Older code wrote fewer keys: the stored base, read today with the new keys' defaults, is the
+    same scenario, so the campaign resumes; a stored base whose values differ is refused."""
+    c = loads_campaign(SMALL, default_name="small")
+    out = tmp_path / "out"
+    run_campaign(c, out, FakeEngine(), figures=False)
+    manifest = json.loads((out / "campaign.json").read_text())
+    stored = (out / "scenario.toml").read_text()
+    # as a version before `controller.ablate` existed wrote it
+    older = "\n".join(line for line in stored.splitlines() if not line.startswith("ablate ="))
+    assert older != stored
+    (out / "scenario.toml").write_text(older)
+    (out / "campaign.json").write_text(json.dumps({**manifest, "base_scenario_sha256": "0" * 64}))
+    c2 = loads_campaign(SMALL.replace("runs = 3", "runs = 4"), default_name="small")
+    eng = FakeEngine()
+    run_campaign(c2, out, eng, figures=False)
+    assert eng.seen == [6, 7]
+    # a stored base with another value is another campaign
+    changed = stored.replace('breach_action = "retract"', 'breach_action = "hold"')
+    assert changed != stored
+    (out / "scenario.toml").write_text(changed)
+    (out / "campaign.json").write_text(json.dumps({**manifest, "base_scenario_sha256": "0" * 64}))
+    with pytest.raises(ScenarioError, match=r"holds another campaign's results \(base_scenario_sha256"):
+        run_campaign(c2, out, FakeEngine(), figures=False)
+
+
 def test_every_run_held_exits_0_and_draws_the_figures(tmp_path):
     c = loads_campaign(SMALL, default_name="small")
     status, summary = run_campaign(c, tmp_path / "out", FakeEngine())
