@@ -51,6 +51,7 @@ from uvms.bus.messages import (
     PROTOCOL_VERSION,
     Command,
     Event,
+    FaultsRequest,
     Ops,
     ParamsRequest,
     Pilot,
@@ -59,6 +60,7 @@ from uvms.bus.messages import (
     Telemetry,
     Truth,
 )
+from uvms.sim.faults import FAULT_KINDS
 
 __all__ = ["KINDS", "Hostile", "SubscriberCount", "fuzz_keys", "fuzz_in_process", "fuzz_over_bus", "bench_fuzz"]
 
@@ -284,6 +286,8 @@ class Hostile:
                          text="\u202e" * rng.randint(0, 4096), source=rng.choice(("plant", "")))
         if isinstance(t, ParamsRequest):
             return self._extreme_params(hdr)
+        if isinstance(t, FaultsRequest):
+            return self._extreme_fault(hdr)
         raise TypeError(type(t).__name__)
 
     def _extreme_reference(self, hdr: dict) -> Reference:
@@ -320,6 +324,24 @@ class Hostile:
                 changes[k] = rng.choice((_extreme_float(rng), [_extreme_float(rng) for _ in range(rng.randint(0, 12))],
                                          "auto", "", "x" * 256))
         return ParamsRequest(**hdr, op=op, changes=changes, by="fuzz")
+
+
+    def _extreme_fault(self, hdr: dict) -> FaultsRequest:
+        """A live fault with legal but hostile values: every kind, any thruster / joint / source
+        name, extreme numbers and array lengths, unknown keys (the plant's queryable checks them)."""
+        rng = self.rng
+        op = rng.choice(("inject", "inject", "inject", "clear", "list"))
+        if op != "inject":
+            return FaultsRequest(**hdr, op=op, by="fuzz")
+        f = lambda: _extreme_float(rng)  # noqa: E731
+        fault: dict = {"kind": rng.choice(FAULT_KINDS + ("", "x" * 256, "thruster"))}
+        for _ in range(rng.randint(0, 5)):
+            k = rng.choice(("thruster", "joint", "source", "command_N", "efficiency", "viscous_Nms_per_rad",
+                            "coulomb_Nm", "offset", "period_s", "delay_s", "loss_prob", "duration_s", "start_s",
+                            "link", "x"))
+            fault[k] = rng.choice((f(), rng.randint(-2**62, 2**62), [f() for _ in range(rng.choice((0, 1, 3, 4, 64)))],
+                                   rng.choice(("h_fs", "lateral", "force", "encoders", "plant-controller", "", "x" * 256))))
+        return FaultsRequest(**hdr, op="inject", fault=fault, by=rng.choice(("", "fuzz", "x" * 256)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -462,6 +484,9 @@ def _templates(scenario, robot: str) -> dict[str, Any]:
         "pilot": Pilot(robot=robot, t_s=0.0, holder="alice", lease="L1", ttl_s=1.0),
         "events": Event(robot=robot, t_s=0.0, kind="breach", severity="alarm", text="breach on f", source="controller"),
         "params": ParamsRequest(robot=robot, t_s=0.0, op="set", changes={"performance.force.rho_inf": 0.1}),
+        "faults": FaultsRequest(robot=robot, t_s=0.0, op="inject",
+                                fault={"kind": "thruster-efficiency", "thruster": setup.model.params.thrusters.names[0],
+                                       "efficiency": 0.5, "duration_s": 0.5}),
         "params_keys": sorted(flatten(scenario.controller_settings())),
     }
 
@@ -528,9 +553,10 @@ def _alone(port_fn: Callable[[], int]) -> tuple[Any, Any]:
 
 
 def _fuzz_plant(scenario, n: int, seed: int, templates: dict) -> dict[str, Any]:
-    """The plant's subscribers (sim/node.py: command, ops, active_reference), each payload
-    followed by one sample of its loop (sensors, State and Truth published, the effort chosen,
-    one plant step), as ``PlantNode.run`` does in real time."""
+    """The plant's subscribers (sim/node.py: command, ops, active_reference and the faults
+    queryable), each payload followed by one sample of its loop (the live faults taken, sensors,
+    State and Truth published, the effort chosen, one plant step), as ``PlantNode.run`` does in
+    real time."""
     from uvms.bus.session import free_port
     from uvms.nodes import plant_node
     from uvms.sim.plant import plant_step, true_signals
@@ -545,8 +571,14 @@ def _fuzz_plant(scenario, n: int, seed: int, templates: dict) -> dict[str, Any]:
                            "thrust_over_limit": 0, "loop_errors": [], "pauses": 0}
     gen = Hostile(templates, seed=seed, robot=robot)
     try:
+        def on_faults(req: FaultsRequest) -> None:
+            reply = node._on_faults(req)  # the queryable's handler; its reply must encode
+            encode(reply)
+            out["faults_accepted"] += bool(reply.accepted and req.op == "inject")
+
+        out["faults_accepted"] = 0
         for topic, handler in (("command", node._on_command), ("ops", node._on_ops),
-                               ("active_reference", node.true_errors.use)):
+                               ("active_reference", node.true_errors.use), ("faults", on_faults)):
             count = SubscriberCount("plant", topic)
             st, sst, k = s.state0, s.sensor_state0, 1
             for kind, data in gen.payloads(topic, n):
@@ -554,6 +586,10 @@ def _fuzz_plant(scenario, n: int, seed: int, templates: dict) -> dict[str, Any]:
                 if node._paused:  # a valid "pause": the loop would wait for "resume"; go on
                     out["pauses"] += 1
                     node._paused = False
+                node._t = st.t_s
+                if node._new_plan is not None:  # as the loop: the live faults from this sample on
+                    node._take_faults()
+                    s = node.setup
                 try:
                     true = true_signals(s.model, st)
                     meas, sst = measure(true, s.sensor_kind, s.noise, s.loadcells, sst, node.period, node.rng)

@@ -27,6 +27,8 @@ from .messages import (
     Command,
     Event,
     Ops,
+    FaultsReply,
+    FaultsRequest,
     ParamsReply,
     ParamsRequest,
     Pilot,
@@ -60,8 +62,8 @@ __all__ = [
 PREFIX = "uvms/@v1"
 
 #: The topics under ``uvms/@v1/<robot>/``.
-TOPICS = ("state", "command", "telemetry", "truth", "reference", "active_reference", "params", "ops", "pilot",
-          "events")
+TOPICS = ("state", "command", "telemetry", "truth", "reference", "active_reference", "params", "faults", "ops",
+          "pilot", "events")
 
 #: The roles that declare liveliness tokens ``uvms/@v1/<robot>/alive/<role>``.
 ROLES = ("plant", "rig", "controller", "server")
@@ -75,13 +77,14 @@ TOPIC_TYPES: dict[str, type] = {
     "reference": Reference,
     "active_reference": Reference,
     "params": ParamsRequest,
+    "faults": FaultsRequest,
     "ops": Ops,
     "pilot": Pilot,
     "events": Event,
 }
 
 #: The reply type of each queryable topic.
-REPLY_TYPES: dict[str, type] = {"params": ParamsReply}
+REPLY_TYPES: dict[str, type] = {"params": ParamsReply, "faults": FaultsReply}
 
 
 class BadKey(ValueError):

@@ -74,6 +74,10 @@ __all__ = [
     "PARAM_KEY_PATTERN",
     "ParamsRequest",
     "ParamsReply",
+    "FaultsRequest",
+    "FaultsReply",
+    "FAULT_OPS",
+    "FaultValue",
     "Ops",
     "Pilot",
     "Event",
@@ -592,6 +596,55 @@ class ParamsReply(_Message, tag="params-reply", kw_only=True):
             raise ValueError("ParamsReply.reasons: a refusal must give at least one reason")
 
 
+#: What a ``faults`` query does (the simulated plant's live faults, docs/faults.md "Live faults").
+FAULT_OPS = ("inject", "clear", "list")
+#: One value of a live fault's table: an integer (a joint), a number, an array (an offset) or a name.
+FaultValue = Union[int, Finite, list[Finite], ShortText]
+
+
+class FaultsRequest(_Message, tag="faults-request", kw_only=True):
+    """A query to the simulated plant's ``faults`` queryable: inject a fault now, clear the faults
+    injected live (each ends now), or list them. The plant checks the table by the rules of a
+    scenario's ``[[faults]]`` table (sim/faults.py) and against its own thrusters and joints."""
+
+    #: "inject" (``fault`` names its kind and keys) | "clear" | "list" (``fault`` empty).
+    op: Literal[FAULT_OPS]
+    #: inject: a ``[[faults]]`` table without ``start_s`` (the fault starts at the plant's time
+    #: now), e.g. {"kind": "thruster-lost", "thruster": "lateral", "duration_s": 5.0}.
+    fault: dict[ParamKey, FaultValue] = msgspec.field(default_factory=dict)
+    #: Who asks (operator name or process), for the plant's event.
+    by: ShortText = ""
+
+    def __post_init__(self) -> None:
+        validate_header(self)
+        if self.op == "inject" and "kind" not in self.fault:
+            raise ValueError("FaultsRequest.fault: an inject names the fault's kind (fault.kind)")
+        if self.op != "inject" and self.fault:
+            raise ValueError(f"FaultsRequest.fault: must be empty for op {self.op!r}")
+
+
+class FaultsReply(_Message, tag="faults-reply", kw_only=True):
+    """The plant's answer to a FaultsRequest."""
+
+    #: Whether the request was done (a refused inject changes nothing).
+    accepted: bool
+    #: Why it was refused, one reason per rule (``fault.key: rule``); empty if accepted.
+    reasons: list[LongText] = msgspec.field(default_factory=list)
+    #: The faults injected live in this run, one sentence each, oldest first, with its times
+    #: ("thruster-lost lateral from t = 12.300 s, until cleared"; "... ended at t = 15.000 s").
+    live: list[LongText] = msgspec.field(default_factory=list)
+    #: The plant's time when it answered, s.
+    t_plant_s: Finite = 0.0
+    #: What a form needs to build a fault for this plant (JSON: kind -> its doc and fields, with
+    #: the thruster names, joints and sensor sources to choose from); sim/faults.py fault_form.
+    form: Annotated[str, msgspec.Meta(max_length=65536)] = ""
+
+    def __post_init__(self) -> None:
+        validate_header(self)
+        if not self.accepted and not self.reasons:
+            raise ValueError("FaultsReply.reasons: a refusal must give at least one reason")
+
+
 # --- operations and events -------------------------------------------------------------------------
 
 
@@ -650,11 +703,12 @@ class Event(_Message, tag="event", kw_only=True):
         validate_header(self)
 
 
-Message = Union[State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Pilot, Event]
+Message = Union[State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, FaultsRequest, FaultsReply, Ops,
+                Pilot, Event]
 """Any bus message (the codec's tagged union)."""
 
-MESSAGE_TYPES: tuple[type, ...] = (State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply, Ops, Pilot,
-                                   Event)
+MESSAGE_TYPES: tuple[type, ...] = (State, Command, Telemetry, Truth, Reference, ParamsRequest, ParamsReply,
+                                   FaultsRequest, FaultsReply, Ops, Pilot, Event)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -36,7 +36,8 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
           users_file: Path | None = None, audit_file: Path = Path("runs/audit.jsonl"), lease_s: float = 3.0,
           takeover_s: float = 15.0, allowed_origins: tuple[str, ...] = (), secure_cookies: bool = False,
           allowed_hosts: tuple[str, ...] = (), certfile: Path | None = None, keyfile: Path | None = None,
-          audit_max_bytes: int = AUDIT_MAX_BYTES, audit_keep: int = AUDIT_KEEP) -> int:
+          audit_max_bytes: int = AUDIT_MAX_BYTES, audit_keep: int = AUDIT_KEEP,
+          record_part_s: float = 600.0) -> int:
     """Serve one console until SIGINT/SIGTERM (module docstring). With ``certfile`` (and
     ``keyfile``) it speaks HTTPS itself: the session cookie is then Secure and every answer
     carries Strict-Transport-Security."""
@@ -83,7 +84,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         if record and recordings_dir is not None:
             from .recorder import LiveRecorder
 
-            recorder = LiveRecorder(console, Path(recordings_dir))
+            recorder = LiveRecorder(console, Path(recordings_dir), part_s=record_part_s)
         app = create_app(console, sec, recordings_dir=Path(recordings_dir) if recordings_dir else None,
                          viser_port=viser_port, frame_hz=frame_hz, scene=scene, recorder=recorder)
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -158,6 +159,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--recordings", default="runs/live", metavar="DIR",
                    help="where live runs are recorded (default runs/live)")
     p.add_argument("--no-record", action="store_true", help="do not record live runs")
+    p.add_argument("--record-part", type=_positive, default=600.0, metavar="S",
+                   help="a live run is written in parts of S seconds of plant time, one recording id "
+                        "(default 600; the Rerun SDK holds memory until a part is closed)")
     p.add_argument("--no-3d", action="store_true", help="no viser 3D view")
     p.add_argument("--frame-hz", type=float, default=50.0, help="telemetry frames per second (default 50)")
     p.add_argument("--nice", type=int, default=10, metavar="N",
@@ -277,7 +281,8 @@ def main(argv=None) -> int:
                      secure_cookies=args.secure_cookies, allowed_hosts=tuple(args.allowed_host),
                      certfile=Path(args.certfile) if args.certfile else None,
                      keyfile=Path(args.keyfile) if args.keyfile else None,
-                     audit_max_bytes=args.audit_max_bytes, audit_keep=args.audit_keep)
+                     audit_max_bytes=args.audit_max_bytes, audit_keep=args.audit_keep,
+                     record_part_s=args.record_part)
     except UserError as e:  # a broken users file
         print(f"uvms console: {e}", file=sys.stderr)
         return 2

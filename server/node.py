@@ -46,6 +46,8 @@ from uvms.bus.frames import Alarm, LastCommand, LeaseRequestView, Links, PilotVi
 from uvms.bus.messages import (
     Command,
     Event,
+    FaultsReply,
+    FaultsRequest,
     ForceReference,
     Ops,
     OrientationReference,
@@ -651,6 +653,18 @@ class ConsoleBus:
                                       source="server"))
         except Exception:
             log.exception("could not publish the operator event")
+
+    def faults(self, op: str, fault: dict | None = None, by: str = "console", timeout_s: float = 3.0) -> FaultsReply:
+        """Inject a fault into the simulated plant now, clear the live ones, or list them, through
+        the plant's ``faults`` queryable (blocking: never from a Zenoh callback). Raises
+        TimeoutError when no simulator answers (a rig has no such queryable)."""
+        req = FaultsRequest(robot=self.robot, t_s=self.sim_time(), op=op, fault=dict(fault or {}), by=by)
+        reply = self.node.query("faults", req, timeout_s=timeout_s)
+        if op != "list":
+            what = f"fault {op}" + (f" {dict(fault or {})}" if op == "inject" else "")
+            self._command_event(f"{what}: {'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
+                                by, fault=dict(fault or {}), accepted=reply.accepted)
+        return reply
 
     def send_op(self, op: str, by: str, wait_s: float = 3.0, lease: str = "") -> dict:
         """Publish an Ops (under ``lease``, the pilot's, "" for none); for controller ops wait up

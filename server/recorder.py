@@ -14,7 +14,11 @@ is still being written.
 
 A run starts with the first controller sample and ends when the plant is lost, when no sample
 has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes back
-(a new plant), or at close. Logging
+(a new plant), or at close. A long run is written in parts of ``part_s`` of source time (600 s):
+``<name>.rrd``, then ``<name>-part2.rrd``, ... with one Rerun recording id, so that the viewer
+given them together (``rerun <name>*.rrd``) shows one recording. The Rerun SDK's recording stream
+holds memory for every chunk it has sent until it is closed (measured: 88 MB over 600 s of the
+console's series, given back at close; docs/faults.md "Soak"), and a part bounds it. Logging
 is batched: the samples and 10 Hz 3D snapshots are buffered and sent with ``send_columns`` once a
 second (one ``rr.log`` per value costs ~35 us).
 """
@@ -27,6 +31,7 @@ import logging
 import re
 import threading
 import time
+import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -51,7 +56,8 @@ def recording_path(directory: Path, name: str) -> Path | None:
 
 
 def list_recordings(directory: Path | None) -> list[dict]:
-    """Recordings in ``directory``, newest first: name, size_bytes, duration_s, started, active."""
+    """Recordings in ``directory``, newest first: name, size_bytes, duration_s, started, active,
+    and the run and part they are (a long run's parts share their ``run``)."""
     if directory is None or not Path(directory).is_dir():
         return []
     out = []
@@ -67,7 +73,8 @@ def list_recordings(directory: Path | None) -> list[dict]:
         out.append({"name": p.name, "size_bytes": st.st_size, "modified": st.st_mtime,
                     "duration_s": meta.get("duration_s"), "started": meta.get("started"),
                     "scenario": meta.get("scenario"), "samples": meta.get("samples"),
-                    "active": bool(meta.get("active", False))})
+                    "active": bool(meta.get("active", False)), "run": meta.get("run") or p.stem,
+                    "part": int(meta.get("part") or 1)})
     out.sort(key=lambda r: r["modified"], reverse=True)
     return out
 
@@ -86,7 +93,7 @@ def _time(t_s):
 class _Run:
     """One open recording."""
 
-    def __init__(self, recorder: "LiveRecorder", t0: float):
+    def __init__(self, recorder: "LiveRecorder", t0: float, after: "_Run | None" = None):
         import rerun as rr
 
         from uvms.recording.blueprint import RunDims, build_blueprint
@@ -94,7 +101,14 @@ class _Run:
         d = recorder.console.desc
         self.recorder = recorder
         stamp = datetime.now(timezone.utc)
-        name = f"live-{stamp:%Y%m%dT%H%M%S}-{re.sub(r'[^A-Za-z0-9_-]', '_', d.scenario or 'run')}"
+        if after is None:  # a new run
+            self.base = f"live-{stamp:%Y%m%dT%H%M%S}-{re.sub(r'[^A-Za-z0-9_-]', '_', d.scenario or 'run')}"
+            self.part, self.recording_id, self.run_started = 1, str(uuid.uuid4()), stamp.isoformat()
+            name = self.base
+        else:  # the next part of the same run (the same recording id: one recording in the viewer)
+            self.base, self.part = after.base, after.part + 1
+            self.recording_id, self.run_started = after.recording_id, after.run_started
+            name = f"{self.base}-part{self.part}"
         self.path = recorder.directory / f"{name}.rrd"
         self.side = self.path.with_suffix(".json")
         self.started = stamp.isoformat()
@@ -102,7 +116,8 @@ class _Run:
         self.t_last = t0
         self.samples = 0
         self.dims = RunDims(0, len(d.dofs), d.n_joints, d.n_thrusters, tuple(d.dofs))
-        self.rec = rr.RecordingStream("uvms", make_default=False, make_thread_default=False)
+        self.rec = rr.RecordingStream("uvms", recording_id=self.recording_id, make_default=False,
+                                      make_thread_default=False)
         self.rec.save(self.path, default_blueprint=build_blueprint(self.dims))
         self.rec.send_recording_name(f"{d.scenario} (live)")
         self._static()
@@ -188,7 +203,10 @@ class _Run:
         d = self.recorder.console.desc
         info = {"scenario": d.scenario, "robot": d.robot, "started": self.started, "t0_s": self.t0,
                 "duration_s": round(self.t_last - self.t0, 3), "samples": self.samples, "active": active,
-                "open_with": f"rerun {self.path.name}"}
+                "run": self.base, "part": self.part, "recording_id": self.recording_id,
+                "run_started": self.run_started,
+                "open_with": f"rerun {self.path.name}" if self.part == 1 and not self.recorder.parted(self)
+                else f"rerun {self.base}.rrd {self.base}-part*.rrd (the parts of one recording)"}
         tmp = self.side.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(info, indent=1))
         tmp.replace(self.side)
@@ -282,13 +300,14 @@ class LiveRecorder:
     """Records the console's live runs into ``directory`` (see the module docstring)."""
 
     def __init__(self, console, directory: Path, *, flush_s: float = 1.0, snapshot_hz: float = 10.0,
-                 idle_end_s: float = 60.0):
+                 idle_end_s: float = 60.0, part_s: float = 600.0):
         self.console = console
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.flush_s = flush_s
         self.snapshot_hz = snapshot_hz
         self.idle_end_s = idle_end_s
+        self.part_s = part_s
         self.run: _Run | None = None
         self.runs = 0
         self._lock = threading.Lock()
@@ -378,6 +397,18 @@ class LiveRecorder:
             self.run.send(samples, snaps, texts)
             if self._plant_lost or (idle is not None and idle > self.idle_end_s):
                 self._end()
+            elif self.run.t_last - self.run.t0 >= self.part_s:
+                self._next_part()
+
+    def parted(self, run: _Run) -> bool:
+        """Whether ``run``'s recording has more than one part (so far)."""
+        return run.part > 1 or (self.run is not None and self.run is not run and self.run.base == run.base)
+
+    def _next_part(self) -> None:
+        """Close this part of the run and go on in the next (the same recording id)."""
+        old = self.run
+        self.run = _Run(self, old.t_last, after=old)
+        old.close()
 
     def _end(self) -> None:
         run, self.run = self.run, None

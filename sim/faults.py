@@ -53,10 +53,10 @@ from typing import Annotated, Any, Literal, Union
 
 import msgspec
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Tag, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Tag, ValidationError, model_validator
 
 from uvms.bus.sensing import SAMPLE_TYPES
-from uvms.core.config import NonNegative, _array, _bounded, _rule, _rules, _Section
+from uvms.core.config import NonNegative, _array, _bounded, _rule, _rules, _Section, error_lines
 
 __all__ = [
     "FAULT_KINDS",
@@ -78,6 +78,12 @@ __all__ = [
     "fault_samples",
     "link_at",
     "link_stream",
+    "LIVE_KINDS",
+    "LiveFaultError",
+    "live_fault",
+    "merge_plans",
+    "end_plan",
+    "fault_form",
     "delayed",
     "fault_marks",
     "fault_name",
@@ -438,6 +444,96 @@ def plan_faults(faults, thruster_names: tuple[str, ...], n_joints: int = N_JOINT
 
 
 # --------------------------------------------------------------------------------------------
+# Live faults: injected into a running plant (sim/node.py's ``faults`` queryable, the console)
+# --------------------------------------------------------------------------------------------
+
+#: The kinds a running plant takes live (a controller restart is a process fault: ``uvms up``'s).
+LIVE_KINDS: tuple[str, ...] = tuple(k for k in FAULT_KINDS if k != "controller-restart")
+
+
+class _LiveTable(_Section):
+    fault: FaultConfig  # type: ignore[valid-type]
+
+
+class LiveFaultError(ValueError):
+    """A live fault refused: ``reasons`` holds one line per rule broken (``fault.key: rule``)."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        self.reasons = list(reasons)
+        super().__init__("; ".join(self.reasons))
+
+
+def live_fault(table: dict, t_now_s: float, thruster_names: tuple[str, ...], n_joints: int = N_JOINTS):
+    """The fault of ``table`` (a ``[[faults]]`` table: ``kind`` and its keys, no ``start_s``)
+    starting at the plant's time ``t_now_s``, checked by the same rules as a scenario's and against
+    this plant's thrusters and joints. Returns (the validated fault, its one-fault plan); raises
+    :class:`LiveFaultError` naming each key and rule broken."""
+    if not isinstance(table, dict):
+        raise LiveFaultError([f"fault: expected a table, got {type(table).__name__}"])
+    if "start_s" in table:
+        raise LiveFaultError(["fault.start_s: a live fault starts now (the plant's time); give "
+                              "duration_s (0 = until cleared) instead"])
+    if table.get("kind") == "controller-restart":
+        raise LiveFaultError(["fault.kind: \"controller-restart\" is a process fault, not the plant's: "
+                              "kill the controller process (uvms up restarts it), or put it in the scenario's [[faults]]"])
+    try:
+        f = _LiveTable.model_validate({"fault": {**table, "start_s": max(float(t_now_s), 0.0)}}).fault
+    except ValidationError as exc:
+        raise LiveFaultError(error_lines(exc, _LiveTable)) from None
+    try:
+        plan = plan_faults([f], thruster_names, n_joints)
+    except ValueError as exc:
+        raise LiveFaultError([str(exc).replace("faults[0].", "fault.")]) from None
+    return f, plan
+
+
+def merge_plans(a: FaultPlan, b: FaultPlan) -> FaultPlan:
+    """The faults of both plans (``b``'s sensor faults after ``a``'s in the FaultHold)."""
+    n = len(a.sensors)
+    return FaultPlan(a.thrusters + b.thrusters, a.joints + b.joints,
+                     a.sensors + tuple(replace(f, slot=f.slot + n) for f in b.sensors),
+                     a.links + b.links, a.restarts + b.restarts)
+
+
+def end_plan(plan: FaultPlan, t_s: float) -> FaultPlan:
+    """``plan`` with every fault still on after ``t_s`` ended at ``t_s`` (a live fault cleared)."""
+    def cut(fs):
+        return tuple(replace(f, t1_s=t_s) if f.t1_s > t_s else f for f in fs)
+    return FaultPlan(cut(plan.thrusters), cut(plan.joints), cut(plan.sensors), cut(plan.links), cut(plan.restarts))
+
+
+def fault_form(thruster_names: tuple[str, ...], n_joints: int = N_JOINTS) -> dict:
+    """What a form needs to build a live fault for this plant, from the settings' own fields:
+    kind -> {"doc", "fields": [{"name", "type", "default", "doc", "choices"?}]}, in table order."""
+    form: dict = {}
+    for cls, kind in zip(_CLASSES, FAULT_KINDS):
+        if kind not in LIVE_KINDS:
+            continue
+        fields = []
+        for name, fi in cls.model_fields.items():
+            if name in ("kind", "start_s"):
+                continue
+            item: dict = {"name": name, "doc": fi.description or ""}
+            if name == "thruster":
+                item.update(type="choice", choices=list(thruster_names))
+            elif name == "joint":
+                item.update(type="choice", choices=list(range(1, n_joints + 1)))
+            elif name == "source":
+                item.update(type="choice", choices=list(SENSOR_SOURCES))
+            elif name == "link":
+                item.update(type="choice", choices=["plant-controller"])
+            elif name == "offset":
+                item.update(type="array", sizes=dict(OFFSET_SIZE), units=dict(OFFSET_UNIT))
+            else:
+                item["type"] = "number"
+            if not fi.is_required():
+                item["default"] = fi.default
+            fields.append(item)
+        form[kind] = {"doc": (cls.__doc__ or "").strip().replace("``", ""), "fields": fields}
+    return form
+
+
+# --------------------------------------------------------------------------------------------
 # Actuators (called by sim/plant.py's plant_step)
 # --------------------------------------------------------------------------------------------
 
@@ -525,9 +621,14 @@ class FaultHold:
 
 
 def _hold0(plan: FaultPlan, hold: FaultHold | None) -> FaultHold:
-    if hold is not None and len(hold.held) == len(plan.sensors):
+    n = len(plan.sensors)
+    if hold is not None and len(hold.held) == n:
         return hold
-    return FaultHold({}, (None,) * len(plan.sensors), tuple(f.t0_s for f in plan.sensors))
+    if hold is not None and len(hold.held) < n:  # faults added live (merge_plans): the old slots kept
+        k = len(hold.held)
+        return FaultHold(hold.last, hold.held + (None,) * (n - k),
+                         hold.next_spike_s + tuple(f.t0_s for f in plan.sensors[k:]))
+    return FaultHold({}, (None,) * n, tuple(f.t0_s for f in plan.sensors))
 
 
 # the parts of sim.sensors.Measurement each source stands for (the ideal sensing reads them all)

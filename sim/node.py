@@ -43,18 +43,22 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import msgspec
 import numpy as np
 
-from uvms.bus.messages import EFFORT_MODES, Command, Ops, State, Truth, tup
+from uvms.bus.messages import EFFORT_MODES, Command, FaultsReply, FaultsRequest, Ops, State, Truth, tup
 from uvms.bus.node import ReportingNode
 from uvms.bus.session import BusConfig
 from uvms.sim.current import current_world
-from uvms.sim.faults import delayed, fault_marks, link_at, link_stream
+from uvms.sim.faults import (LiveFaultError, delayed, end_plan, fault_form, fault_marks, fault_name, link_at,
+                             link_stream, live_fault, merge_plans)
 from uvms.sim.plant import PlantSetup, PlantState, plant_step, true_signals
 from uvms.sim.sensors import measure
+
+#: the faults a run may take live (the scenario's own list has the same bound, sim/faults.py)
+MAX_LIVE_FAULTS = 64
 
 #: s the plant waits for the answer to its first state (lockstep and real time) before it goes safe
 FIRST_ANSWER_S = 120.0
@@ -147,6 +151,13 @@ class PlantNode:
         self._link_plan = plan if plan.links else None
         self._link_rng = link_stream(link_seed)
         self._link_history: list = []  # (t, State) sent through a delayed link
+        # live faults (the ``faults`` queryable, the console): [fault entry of the plan, by]; the
+        # loop takes a new plan at the start of a sample (``_take_faults``)
+        self._base_plan = plan
+        self._live: list[tuple] = []  # (one-fault plan, by)
+        self._faults_lock = threading.Lock()
+        self._new_plan = None  # (plan, what to say now, the live faults' ends) for the loop to take
+        self._live_marks: list = []  # (time, text) of the live faults' ends still to say
         self._link_last_t = -np.inf  # the newest state time the controller was sent
         # events, bad-message and liveliness reports: the node base's (bus/node.py)
         self.node = ReportingNode(bus, source="plant", clock=lambda: self._t, log=self.stats.events)
@@ -155,6 +166,7 @@ class PlantNode:
         self.pub_truth = n.publisher("truth")
         n.subscribe("command", self._on_command)
         n.subscribe("ops", self._on_ops)
+        n.queryable("faults", self._on_faults)
         if hasattr(true_errors, "use"):  # the truth's errors follow the reference in force
             n.subscribe("active_reference", true_errors.use, inline=False)
         n.declare_alive("plant")
@@ -178,6 +190,68 @@ class PlantNode:
             self._paused = True
         elif ops.op == "resume":
             self._paused = False
+
+    def _on_faults(self, req: FaultsRequest) -> FaultsReply:
+        """The ``faults`` queryable: inject a fault now, clear the live ones (each ends now), list
+        them. The table is checked by the scenario's rules (sim/faults.py ``live_fault``); the
+        loop takes the new plan at its next sample and says the fault's start as an event."""
+        t = self._t
+        model = self.setup.model
+        names = tuple(model.params.thrusters.names)
+        reasons: list[str] = []
+        with self._faults_lock:
+            if req.op == "inject":
+                if len(self._live) >= MAX_LIVE_FAULTS:
+                    reasons.append(f"fault: {MAX_LIVE_FAULTS} faults injected live already; clear them first")
+                else:
+                    try:
+                        _, one = live_fault(dict(req.fault), t, names, model.n_joints)
+                    except LiveFaultError as e:
+                        reasons.extend(e.reasons)
+                    else:
+                        self._live.append((one, req.by or "?"))
+                        self._replan(t, [(t, f"fault {fault_name(_entry(one))} injected live by "
+                                             f"{req.by or '?'} at t = {t:.3f} s" + _until(_entry(one)))])
+            elif req.op == "clear":
+                on = [(i, p) for i, (p, _) in enumerate(self._live) if _entry(p).t1_s > t]
+                for i, p in on:
+                    self._live[i] = (end_plan(p, t), self._live[i][1])
+                if on:
+                    self._replan(t, [(t, f"fault {fault_name(_entry(p))} cleared by {req.by or '?'} at t = {t:.3f} s")
+                                     for _, p in on])
+            live = [_live_line(p, by, t) for p, by in self._live]
+        form = ""
+        if req.op == "list":
+            import json
+
+            form = json.dumps(fault_form(names, model.n_joints))
+        return FaultsReply(robot=self.node.robot, t_s=t, accepted=not reasons, reasons=reasons, live=live,
+                           t_plant_s=t, form=form)
+
+    def _replan(self, t: float, said: list) -> None:
+        """(under the lock) The plan of the scenario's faults and the live ones, for the loop."""
+        plan = self._base_plan
+        for p, _ in self._live:
+            plan = merge_plans(plan, p)
+        ends = [(_entry(p).t1_s, f"fault {fault_name(_entry(p))} ends at t = {_entry(p).t1_s:.3f} s")
+                for p, _ in self._live if t < _entry(p).t1_s < np.inf]
+        before = self._new_plan[1] if self._new_plan is not None else []  # not yet taken: still to say
+        self._new_plan = (plan, before + said, ends)
+
+    def _take_faults(self) -> None:
+        """(the loop) Take the plan the ``faults`` queryable made, if any: every later step,
+        measurement and State uses it."""
+        with self._faults_lock:
+            new, self._new_plan = self._new_plan, None
+        if new is None:
+            return
+        plan, said, ends = new
+        s = self.setup
+        self.setup = replace(s, step=replace(s.step, faults=plan), noise=replace(s.noise, faults=plan))
+        self._link_plan = plan if plan.links else None
+        for _, text in said:
+            self.event("fault", "warning", text)
+        self._live_marks = sorted(ends, key=lambda m: m[0])  # a clear moves them: all made again
 
     def event(self, kind: str, severity: str, text: str) -> None:
         """An event from the plant, at its simulated time (never raises)."""
@@ -335,8 +409,13 @@ class PlantNode:
             true = true_signals(s.model, st)
             meas, sst = measure(true, s.sensor_kind, s.noise, s.loadcells, sst, self.period,
                                 self.rng)
+            if self._new_plan is not None:
+                self._take_faults()
+                s = self.setup
             while self._marks and self._marks[0][0] <= st.t_s + 1e-9:
                 self.event("fault", "warning", self._marks.pop(0)[1])
+            while self._live_marks and self._live_marks[0][0] <= st.t_s + 1e-9:
+                self.event("fault", "warning", self._live_marks.pop(0)[1])
             t_pub = time.perf_counter()
             sent = self._publish(k, st, meas, true)
             tau = self._command_for(k, st, sent)
@@ -369,6 +448,26 @@ class PlantNode:
                     _sleep_until(wall_next, spin_s)
         self.stats.steps = k
         return st
+
+
+def _entry(plan):
+    """The one fault of a live fault's plan (sim/faults.py ``live_fault``)."""
+    for fam in (plan.thrusters, plan.joints, plan.sensors, plan.links, plan.restarts):
+        if fam:
+            return fam[0]
+    raise ValueError("an empty live fault plan")
+
+
+def _until(f) -> str:
+    return f", until t = {f.t1_s:.3f} s" if np.isfinite(f.t1_s) else ", until cleared"
+
+
+def _live_line(plan, by: str, t_now: float) -> str:
+    """One live fault as the console lists it."""
+    f = _entry(plan)
+    state = ("on" if f.t0_s <= t_now < f.t1_s else "ended")
+    span = (f"from t = {f.t0_s:.3f} s" + (f" to t = {f.t1_s:.3f} s" if np.isfinite(f.t1_s) else ", until cleared"))
+    return f"{fault_name(f)} {span} ({state}; injected by {by})"
 
 
 def _sleep_until(t_wall: float, spin_s: float) -> None:

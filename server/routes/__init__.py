@@ -8,6 +8,7 @@
 | ``params`` | ``/api/params`` |
 | ``reference`` | ``/api/reference``, ``/api/reference/preview`` |
 | ``ops`` | ``/api/ops`` |
+| ``faults`` | ``/api/faults``, ``/api/faults/inject``, ``/api/faults/clear`` (the simulator's live faults) |
 | ``recordings`` | ``/api/recordings``, ``/api/recordings/{name}`` |
 | ``telemetry`` | ``/ws/telemetry`` (and its frame producer), ``/api/status``, ``/api/description``, ``/api/events`` |
 | ``view3d`` | ``/api/camera``; ``/viser``, ``/viser/...`` (the proxied 3D view) |
@@ -19,11 +20,11 @@ every state-changing route.
 
 from __future__ import annotations
 
-from . import lease, ops, params, recordings, reference, session, telemetry, users, view3d
+from . import faults, lease, ops, params, recordings, reference, session, telemetry, users, view3d
 from .deps import check_guarded
 
 __all__ = ["ROUTERS", "check_guarded", "view3d"]
 
 #: every router, included in this order by ``server.app.create_app`` (view3d's viser proxy apart)
 ROUTERS = (session.router, lease.router, users.router, telemetry.router, params.router, reference.router,
-           view3d.router, ops.router, recordings.router)
+           view3d.router, ops.router, faults.router, recordings.router)

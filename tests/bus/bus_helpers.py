@@ -23,6 +23,8 @@ from uvms.bus.messages import (
     LinePath,
     Ops,
     OrientationReference,
+    FaultsReply,
+    FaultsRequest,
     ParamsReply,
     ParamsRequest,
     Pilot,
@@ -247,6 +249,24 @@ def params_replies(draw):
 
 
 @st.composite
+def faults_requests(draw):
+    op = draw(st.sampled_from(["inject", "clear", "list"]))
+    fault = {}
+    if op == "inject":
+        fault = {"kind": draw(st.text(max_size=20)),
+                 **draw(st.dictionaries(param_keys, st.integers(-10**6, 10**6) | param_values, max_size=4))}
+    return FaultsRequest(**draw(header), op=op, fault=fault, by=draw(text))
+
+
+@st.composite
+def faults_replies(draw):
+    accepted = draw(st.booleans())
+    return FaultsReply(**draw(header), accepted=accepted,
+                       reasons=draw(st.lists(text, min_size=0 if accepted else 1, max_size=3)),
+                       live=draw(st.lists(text, max_size=3)), t_plant_s=draw(nonneg), form=draw(text))
+
+
+@st.composite
 def opses(draw):
     return Ops(**draw(header), op=draw(st.sampled_from(["arm", "disarm", "estop", "reset", "pause", "resume"])), by=draw(text),
                lease=draw(text))
@@ -267,6 +287,7 @@ def events(draw):
 
 STRATEGIES = {
     State: states(), Command: commands(), Telemetry: telemetries(), Truth: truths(), Reference: references(),
-    ParamsRequest: params_requests(), ParamsReply: params_replies(), Ops: opses(), Pilot: pilots(),
+    ParamsRequest: params_requests(), ParamsReply: params_replies(), FaultsRequest: faults_requests(),
+    FaultsReply: faults_replies(), Ops: opses(), Pilot: pilots(),
     Event: events(),
 }

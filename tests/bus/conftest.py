@@ -14,6 +14,11 @@ from bus_helpers import child_pids  # noqa: E402
 
 from uvms.bus.session import free_port  # noqa: E402
 
+# scipy's bundled OpenBLAS starts its worker thread when scipy.linalg is first imported (by the
+# controller's code, which some bus tests call) and keeps it for the life of the process: started
+# here, before any test, it is not counted against the first test that imports it
+import scipy.linalg  # noqa: E402, F401
+
 
 # Zenoh's process-wide runtime: worker pools that start with the first session and grow on
 # demand up to a fixed size, then live as long as the process (by design, not per session).

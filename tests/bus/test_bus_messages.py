@@ -22,7 +22,7 @@ MESSAGES_PY = Path(M.__file__)
 
 def test_every_message_type_has_a_strategy():
     assert set(STRATEGIES) == set(M.MESSAGE_TYPES)
-    assert len(M.MESSAGE_TYPES) == 10
+    assert len(M.MESSAGE_TYPES) == 12
 
 
 @pytest.mark.parametrize("msg_type", M.MESSAGE_TYPES, ids=lambda t: t.__name__)

@@ -55,8 +55,9 @@ OWN_SESSION = {("POST", "/api/logout")}
 #: parameters, references and ops would then stop at the lease check)
 OWN_LEASE = OWN_SESSION | {("POST", "/api/lease/release")}
 #: what an operator may do without the pilot lease (docs/security.md): e-stop, ask for the lease,
-#: preview, the camera presets, the alarms board
-OPERATOR_WITHOUT_LEASE = {"op estop", "lease request", "reference preview"}
+#: preview, the camera presets, the alarms board, and the simulator's live faults (docs/faults.md
+#: "Live faults": the one who injects faults is often not the one who flies)
+OPERATOR_WITHOUT_LEASE = {"op estop", "lease request", "reference preview", "fault inject", "faults clear"}
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@
 // applyRole() enables exactly those this page may use now and says why on the others:
 //   estop, preview, camera,  every operator and admin (no lease needed)
 //   alarm                    (acknowledge and shelve an alarm)
+//   fault                    (inject and clear the simulator's live faults)
 //   take                     an operator or admin not holding control
 //   pilot, release, answer   the one holding control (this page's client id holds the lease)
 //   force                    an admin not holding control
@@ -20,7 +21,7 @@ export function permit(kind) {
   const role = S.me.role;
   if (!COMMANDERS.includes(role)) return false;
   switch (kind) {
-    case "estop": case "preview": case "camera": case "alarm": return true;
+    case "estop": case "preview": case "camera": case "alarm": case "fault": return true;
     case "take": return !S.holding;
     case "pilot": case "release": case "answer": return S.holding;
     case "force": return role === "admin" && !S.holding;

@@ -13,12 +13,14 @@
 //   panel.js       the panel map
 //   scene.js       the 3D view: camera presets, waypoints picked there
 //   params.js      the controller's live parameters
+//   faults.js      the simulator's live faults
 //   admin.js       users and the audit log (admins)
 //   recordings.js  recorded live runs
 import { Session } from "./session.js";
 import * as admin from "./admin.js";
 import { announce } from "./alarms.js";
 import { api, reasonsOf, toLogin } from "./api.js";
+import * as faults from "./faults.js";
 import * as gamepad from "./gamepad.js";
 import * as lease from "./lease.js";
 import * as ops from "./ops.js";
@@ -50,7 +52,7 @@ function loop(now) {
 }
 
 async function main() {
-  for (const m of [telemetry, lease, ops, trajectory, gamepad, panel, scene, params, admin]) m.init();
+  for (const m of [telemetry, lease, ops, trajectory, gamepad, panel, scene, params, faults, admin]) m.init();
   // logged in? (else to the login page); a one-time password is changed there first
   let ses;
   try { ses = await Session.load(); } catch (err) {
@@ -71,6 +73,8 @@ async function main() {
   telemetry.connect();
   trajectory.loadReference();
   params.loadParams();
+  faults.loadFaults();
+  setInterval(faults.loadFaults, 5000);  // a live fault that ends on its own leaves the list
   loadRecordings();
   setInterval(loadRecordings, 5000);
   if (S.me.role === "admin") {
