@@ -35,7 +35,9 @@ reference (its ``audit`` / ``reference`` events).
 from __future__ import annotations
 
 import collections
+import json
 import logging
+import math
 import threading
 import time
 from typing import Any, Callable
@@ -63,6 +65,7 @@ from uvms.bus.session import BusConfig, BusNode
 
 from .alarms import AlarmBoard, Change
 from .description import ConsoleDescription
+from .link import CONSOLE_LINK, ConsoleLink, LinkFaultError, console_link_fault
 
 __all__ = ["ConsoleBus", "CHANNELS", "NEAR_BREACH", "JOIN_SAMPLES", "JOIN_WAIT_S", "JOIN_PENDING", "SampleRing"]
 
@@ -154,15 +157,18 @@ class ConsoleBus:
         self._alarm_stop = threading.Event()
         self.node = BusNode(cfg, on_bad=self._on_bad)
         n = self.node
-        self.pub_ops = n.publisher("ops")
-        self.pub_ref = n.publisher("reference")
-        self.pub_events = n.publisher("events")
-        self.pub_pilot = n.publisher("pilot")
-        n.subscribe("telemetry", self._on_telemetry)
-        n.subscribe("truth", self._on_truth)
-        n.subscribe("state", self._on_state)
-        n.subscribe("command", self._on_command)
-        n.subscribe("events", self._on_event)
+        # the console's link to the robot, with its live faults (server/link.py), both ways
+        self.link = ConsoleLink()
+        lk = self.link
+        self.pub_ops = lk.publisher(n.publisher("ops"))
+        self.pub_ref = lk.publisher(n.publisher("reference"))
+        self.pub_events = lk.publisher(n.publisher("events"))
+        self.pub_pilot = lk.publisher(n.publisher("pilot"))
+        n.subscribe("telemetry", lk.inbound(self._on_telemetry))
+        n.subscribe("truth", lk.inbound(self._on_truth))
+        n.subscribe("state", lk.inbound(self._on_state))
+        n.subscribe("command", lk.inbound(self._on_command))
+        n.subscribe("events", lk.inbound(self._on_event))
         n.watch_alive("*", self._on_alive)
         n.declare_alive("server")
         self._alarm_thread = threading.Thread(target=self._alarm_loop, name="console-alarms", daemon=True)
@@ -176,6 +182,7 @@ class ConsoleBus:
         if self._pilot_thread is not None:
             self._pilot_thread.join(timeout=2.0)
         self._alarm_thread.join(timeout=2.0)
+        self.link.close()
         self.node.close()
 
     def run_pilot(self, provider: Callable[[], tuple[str, str, float]], hz: float = 5.0) -> None:
@@ -655,15 +662,56 @@ class ConsoleBus:
             log.exception("could not publish the operator event")
 
     def faults(self, op: str, fault: dict | None = None, by: str = "console", timeout_s: float = 3.0) -> FaultsReply:
-        """Inject a fault into the simulated plant now, clear the live ones, or list them, through
-        the plant's ``faults`` queryable (blocking: never from a Zenoh callback). Raises
-        TimeoutError when no simulator answers (a rig has no such queryable)."""
-        req = FaultsRequest(robot=self.robot, t_s=self.sim_time(), op=op, fault=dict(fault or {}), by=by)
-        reply = self.node.query("faults", req, timeout_s=timeout_s)
+        """Inject a fault now, clear the live ones, or list them: the plant's through its
+        ``faults`` queryable (blocking: never from a Zenoh callback), the console's own link's
+        (``link = "console"``, server/link.py) here. Raises TimeoutError when no simulator
+        answers (a rig has no such queryable; a console-link fault needs none)."""
+        fault = dict(fault or {})
+        now = self.link.clock()
+        if op == "inject" and fault.get("link") == CONSOLE_LINK:
+            try:
+                f = console_link_fault(fault, now, by)
+            except LinkFaultError as e:
+                reply = FaultsReply(robot=self.robot, t_s=self.sim_time(), accepted=False, reasons=e.reasons,
+                                    live=self.link.live_lines(now), t_plant_s=self.sim_time())
+            else:
+                self.link.add(f)
+                span = f"for {f.t1 - f.t0:g} s" if math.isfinite(f.t1) else "until cleared"
+                self._add_event({"t_s": self.sim_time(), "kind": "fault", "severity": "warning", "source": "server",
+                                 "text": f"fault {f.name} injected live by {by}, {span} (the console's clock): "
+                                         "what the console sends and receives"})
+                reply = FaultsReply(robot=self.robot, t_s=self.sim_time(), accepted=True,
+                                    live=self.link.live_lines(now), t_plant_s=self.sim_time())
+            self._command_event(f"fault inject {fault}: {'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
+                                by, fault=fault, accepted=reply.accepted)
+            return reply
+        ended = self.link.clear(now) if op == "clear" else []
+        for f in ended:
+            self._add_event({"t_s": self.sim_time(), "kind": "fault", "severity": "warning", "source": "server",
+                             "text": f"fault {f.name} cleared by {by}"})
+        req = FaultsRequest(robot=self.robot, t_s=self.sim_time(), op=op, fault=fault, by=by)
+        try:
+            reply = self.link.query(lambda: self.node.query("faults", req, timeout_s=timeout_s))
+        except TimeoutError:
+            if not ended:
+                raise
+            reply = FaultsReply(robot=self.robot, t_s=self.sim_time(), accepted=True, t_plant_s=self.sim_time())
+        form = reply.form
+        if form:  # the console's own link beside the plant's
+            spec = json.loads(form)
+            for kind in ("link-loss", "link-delay"):
+                for fld in spec.get(kind, {}).get("fields", []):
+                    if fld["name"] == "link":
+                        fld["choices"] = list(fld["choices"]) + [CONSOLE_LINK]
+                        fld["doc"] += (' Or "console": the console\'s own link to the robot, both ways, timed '
+                                       "by the console's clock (server/link.py).")
+            form = json.dumps(spec)
+        reply = msgspec.structs.replace(reply, live=list(reply.live) + self.link.live_lines(self.link.clock()),
+                                        form=form)
         if op != "list":
-            what = f"fault {op}" + (f" {dict(fault or {})}" if op == "inject" else "")
+            what = f"fault {op}" + (f" {fault}" if op == "inject" else "")
             self._command_event(f"{what}: {'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
-                                by, fault=dict(fault or {}), accepted=reply.accepted)
+                                by, fault=fault, accepted=reply.accepted)
         return reply
 
     def send_op(self, op: str, by: str, wait_s: float = 3.0, lease: str = "") -> dict:
@@ -715,7 +763,7 @@ class ConsoleBus:
             req = ParamsRequest(robot=self.robot, t_s=self.sim_time(), op="set", changes=changes, by=by)
         else:
             req = ParamsRequest(robot=self.robot, t_s=self.sim_time(), op="get", by=by)
-        reply = self.node.query("params", req, timeout_s=timeout_s)
+        reply = self.link.query(lambda: self.node.query("params", req, timeout_s=timeout_s))
         if changes:
             self._command_event(f"params set {changes}: "
                                 f"{'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",

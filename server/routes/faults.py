@@ -54,17 +54,18 @@ def _answer(reply) -> dict:
 def get_faults(ctx: CtxDep) -> dict:
     try:
         return _answer(ctx.console.faults("list"))
-    except TimeoutError:
-        raise HTTPException(503, NO_SIMULATOR) from None
+    except TimeoutError as e:
+        raise HTTPException(503, str(e) if "console's link" in str(e) else NO_SIMULATOR) from None
 
 
 def _ask(ctx, cmd: Commander, what: str, op: str, fault: dict | None):
     sec, c = ctx.security, cmd.caller
     try:
         reply = ctx.console.faults(op, fault, by=c.name)
-    except TimeoutError:
-        sec.record(c, what, "refused", NO_SIMULATOR, after=fault)
-        raise HTTPException(503, NO_SIMULATOR) from None
+    except TimeoutError as e:
+        why = str(e) if "console's link" in str(e) else NO_SIMULATOR
+        sec.record(c, what, "refused", why, after=fault)
+        raise HTTPException(503, why) from None
     except (ValueError, BadMessage) as e:  # the bus contract refused the table itself (a bad key)
         sec.record(c, what, "refused", str(e), after=fault)
         return JSONResponse(status_code=422, content={"detail": {"accepted": False, "reasons": [str(e)], "live": []}})

@@ -139,3 +139,40 @@ def test_clear_ends_a_permanent_fault_now(system):
     assert any(f"fault sensor-bias force [0.05] cleared by op2 at t = {t1:.3f} s" in t for t in texts), texts[-5:]
     assert any(a["what"] == "faults clear" and a["who"] == "op2" and a["outcome"] == "accepted"
                for a in system.audit())
+
+
+def test_the_consoles_link_lost_disarms_a_robot_armed_under_the_lease_then_data_is_live_again(system):
+    """The console's own link (``link = "console"``, server/link.py) lost both ways for 3 s of
+    the console's clock while the pilot has the robot armed under the lease: nothing reaches the
+    console (its telemetry and state go stale), the pilot stream stops reaching the controller,
+    which disarms itself (its 1 s pilot timeout), and the plant runs on; when the link returns the
+    data is fresh again and shows the controller disarmed."""
+    admin = system.admin()
+    system.ensure_lease(admin)
+    # armed by the admin's arm under the lease (the harness's `--arm` start is bound to no lease)
+    admin.command("POST", "/api/ops", {"op": "disarm", "by": "test"})
+    system.wait(lambda s: s["controller_state"] == "disarmed", CEILING_S, "disarmed")
+    system.armed_and_tracking(CEILING_S, client=admin)
+    op = system.login("op")
+    for bad, says in (({"kind": "link-loss", "link": "console", "loss_prob": 0.0}, "fault.loss_prob: must be > 0"),
+                      ({"kind": "link-delay", "link": "console", "delay_s": 3.0}, "fault.delay_s: must be > 0 and <= 2"),
+                      ({"kind": "link-loss", "link": "console", "jitter": 1.0}, "fault.jitter: unknown key")):
+        r = op.command("POST", "/api/faults/inject", {"fault": bad})
+        assert r.status_code == 422 and any(says in x for x in r.json()["detail"]["reasons"]), (bad, r.text)
+    t_plant_before = system.status()["t_s"]
+    r = op.command("POST", "/api/faults/inject", {"fault": {"kind": "link-loss", "link": "console",
+                                                           "loss_prob": 1.0, "duration_s": 3.0}})
+    assert r.status_code == 200, r.text
+    assert any(x.startswith("link-loss console p = 1, for 3.0 s") for x in r.json()["live"]), r.json()
+    # during the outage: nothing fresh reaches the console
+    st = system.wait(lambda s: not s["links"]["telemetry_fresh"] and not s["links"]["state_fresh"], CEILING_S,
+                     "the console's data stale")
+    # after it: fresh again, and the controller disarmed itself when the pilot stream stopped
+    st = system.wait(lambda s: s["links"]["telemetry_fresh"] and s["controller_state"] != "armed", CEILING_S,
+                     "fresh data after the outage, the controller no longer armed")
+    assert st["controller_state"] == "disarmed" and not st["armed"], st
+    assert st["t_s"] > t_plant_before  # the plant ran on
+    texts = [e["text"] for e in op.get("/api/events").json() if e["kind"] == "fault"]
+    assert any("fault link-loss console p = 1 injected live by op, for 3 s" in t for t in texts), texts[-5:]
+    assert any(a["what"] == "fault inject" and a["who"] == "op" and a["outcome"] == "accepted"
+               and a["after"].get("link") == "console" for a in system.audit())
