@@ -177,3 +177,31 @@ def test_a_force_ceiling_beyond_the_robot_limit_is_refused_through_the_page(syst
     assert system.admin().get("/api/params").json()["params"] == before
     audit = [a for a in system.audit() if a.get("what") == "params set"]
     assert audit and audit[-1]["outcome"] == "refused" and "is above" in audit[-1]["why"], audit[-1:]
+
+
+def test_a_fault_is_refused_then_injected_through_the_faults_card(system, page):
+    """The Faults card (web/js/faults.js): the form is the plant's (this robot's thrusters), a bad
+    value is refused naming its key and nothing is injected, a good one is injected at the plant's
+    time now and listed with who injected it."""
+    settle(system, page)
+    wait_js(page, "document.querySelectorAll('#fault-kind option').length >= 10", 60, "the fault kinds")
+    page.select_option("#fault-kind", "thruster-efficiency")
+    wait_js(page, "!!document.querySelector('#fault-f-thruster')", 10, "the kind's fields")
+    opts = js(page, "[...document.querySelectorAll('#fault-f-thruster option')].map(o => o.textContent)")
+    assert opts == ["h_aft_stbd", "h_aft_port", "lateral", "vertical"], opts
+    page.select_option("#fault-f-thruster", "lateral")
+    page.fill("#fault-f-efficiency", "1.5")
+    page.fill("#fault-f-duration_s", "2")
+    page.click("#fault-inject")
+    wait_js(page, "document.querySelector('#faults-result').textContent.includes('refused')", 60, "the refusal")
+    text = page.locator("#faults-result").inner_text()
+    assert "thruster-efficiency refused, nothing injected" in text and "fault.efficiency: must be >= 0 and < 1" in text, text
+    assert "thruster-efficiency" not in page.locator("#faults-live").inner_text()
+    page.fill("#fault-f-efficiency", "0.5")
+    page.click("#fault-inject")
+    wait_js(page, "document.querySelector('#faults-result').textContent.includes('injected at t =')", 60, "the injection")
+    live = page.locator("#faults-live").inner_text()
+    assert "thruster-efficiency lateral at 0.5 x from t =" in live and "injected by op" in live, live
+    audit = [a for a in system.audit() if a.get("what") == "fault inject" and a.get("who") == "op"]
+    assert [a["outcome"] for a in audit[-2:]] == ["refused", "accepted"], audit[-2:]
+    assert not page.errors, page.errors
