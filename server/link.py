@@ -29,6 +29,8 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
+from uvms.core.links import link_effect
+
 __all__ = ["CONSOLE_LINK", "LinkFaultError", "ConsoleLinkFault", "console_link_fault", "ConsoleLink"]
 
 log = logging.getLogger("uvms.server")
@@ -152,12 +154,7 @@ class ConsoleLink:
         return out
 
     def _now_effect(self) -> tuple[float, float]:
-        now = self.clock()
-        loss = delay = 0.0
-        for f in self.faults:
-            if f.on(now):
-                loss = max(loss, f.loss_prob)
-                delay = max(delay, f.delay_s)
+        delay, loss = link_effect(self.faults, self.clock())
         return loss, delay
 
     # -- the edge ----------------------------------------------------------------------------------

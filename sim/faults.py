@@ -57,6 +57,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Tag, 
 
 from uvms.bus.sensing import SAMPLE_TYPES
 from uvms.core.config import NonNegative, _array, _bounded, _rule, _rules, _Section, error_lines
+from uvms.core.links import link_effect
 
 __all__ = [
     "FAULT_KINDS",
@@ -806,12 +807,7 @@ def fault_samples(plan: FaultPlan, samples: list, hold: FaultHold | None) -> tup
 def link_at(plan: FaultPlan, t_s: float) -> tuple[float, float]:
     """(extra delay, s; loss probability) of the plant -> controller link at ``t_s`` (the largest
     of the active faults')."""
-    delay = loss = 0.0
-    for f in plan.links:
-        if f.on(t_s):
-            delay = max(delay, f.delay_s)
-            loss = max(loss, f.loss_prob)
-    return delay, loss
+    return link_effect(plan.links, t_s)
 
 
 def link_stream(seed: int) -> np.random.Generator:
