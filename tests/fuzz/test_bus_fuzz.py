@@ -1,7 +1,7 @@
 """Issue 15, item 3 (the bus half): every bus subscriber of every process takes random and mutated
 messages (valid types with hostile values too: NaN, inf, huge arrays, wrong lengths, old
 versions) with zero crashes and zero non-finite efforts (benchmarks/fuzz.py). The suite runs a
-few hundred payloads per subscriber; ``uvms bench fuzz`` runs 10,000 (docs/bus.md, Fuzzing)."""
+few hundred payloads per subscriber; ``python -m uvms.benchmarks.fuzz`` runs 10,000 (docs/bus.md, Fuzzing)."""
 
 from __future__ import annotations
 
