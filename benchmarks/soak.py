@@ -46,6 +46,8 @@ import time
 import uuid
 from pathlib import Path
 
+from uvms.nodes import supervised_child
+
 from .console import _CONTROLLER, _background, _wait, parse_plant_summary, system_ports
 
 __all__ = ["soak", "least_squares_slope", "process_sample"]
@@ -459,7 +461,10 @@ def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0,
         out, err = work / f"{name}.out", work / f"{name}.err"
         logs[name] = (out, err)
         with open(out, "w") as fo, open(err, "w") as fe:
-            p = subprocess.Popen(cmd, env=kw.pop("env", env), stdout=fo, stderr=fe, text=True, cwd=work, **kw)
+            # its own process group (a terminal's Ctrl-C reaches the soak, which stops them in order),
+            # and SIGTERM when the soak dies however it dies: no orphan runs on
+            p = subprocess.Popen(cmd, env=kw.pop("env", env), stdout=fo, stderr=fe, text=True, cwd=work,
+                                 preexec_fn=supervised_child, **kw)
         procs[name] = p
         return p
 

@@ -11,6 +11,7 @@ yet), 2 bad input (the errors go to stderr, one per line, never a traceback).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -231,6 +232,26 @@ def _add_bench(sub: Any) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt in the main thread while inside (a long command's finally
+    blocks then stop what it started); the handler before is put back after."""
+    import signal
+
+    def _terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        previous = None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def _cmd_soak(args: argparse.Namespace) -> int:
     import os
     from pathlib import Path
@@ -244,8 +265,13 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     from uvms.nodes import console_description
     from uvms.benchmarks.soak import soak
 
-    result = soak(console_description(s), args.scenario, minutes=args.minutes, clients=args.clients,
-                  action_every_s=args.action_every, realtime=not args.no_realtime, lockstep=args.lockstep)
+    try:
+        with _sigterm_as_interrupt():  # stopped early: its processes are stopped too (soak's finally)
+            result = soak(console_description(s), args.scenario, minutes=args.minutes, clients=args.clients,
+                          action_every_s=args.action_every, realtime=not args.no_realtime, lockstep=args.lockstep)
+    except KeyboardInterrupt:
+        _err("uvms soak: stopped before its end (Ctrl-C or SIGTERM): its processes were stopped; no figures")
+        return 130
     if out is not None:
         out.write_text(json.dumps(result, indent=2, default=str) + "\n")
     _print_json(result)
@@ -699,23 +725,13 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
         return DaskEngine(scheduler=args.scheduler, n_workers=args.workers)
 
-    import signal
-
-    def _terminate(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt  # a batch system's notice: as Ctrl-C, finished rows written, cluster closed
-
-    try:
-        previous = signal.signal(signal.SIGTERM, _terminate)
-    except ValueError:  # not the main thread
-        previous = None
-    try:
-        status, summary = run_campaign(camp, out, engine)
-    except (OSError, TimeoutError) as exc:  # the scheduler cannot be reached, the disk is full, ...
-        _err(f"uvms campaign: {type(exc).__name__}: {exc}")
-        return EXIT_FAILED
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    # a batch system's notice (SIGTERM): as Ctrl-C, finished rows written, cluster closed
+    with _sigterm_as_interrupt():
+        try:
+            status, summary = run_campaign(camp, out, engine)
+        except (OSError, TimeoutError) as exc:  # the scheduler cannot be reached, the disk is full, ...
+            _err(f"uvms campaign: {type(exc).__name__}: {exc}")
+            return EXIT_FAILED
     print(summary_line(summary, out))
     return status
 

@@ -304,7 +304,7 @@ def print_event(e, stream) -> None:
         print(f"  [event] {e.source}: {e.text}", file=stream, flush=True)
 
 
-def _supervised() -> None:
+def supervised_child() -> None:
     """What `uvms up` starts runs in its own process group, so that a terminal's Ctrl-C (sent to
     the whole foreground group, once per press) reaches `uvms up` alone, which stops each process
     once and in order. A second press then no longer kills processes that are already closing.
@@ -395,7 +395,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
     say = lambda text: print(f"uvms up: {text}", file=stream, flush=True)  # noqa: E731
     try:
         procs.append(subprocess.Popen(cmd + ["controller", *common, *busargs], env=env,
-                                      preexec_fn=_supervised))
+                                      preexec_fn=supervised_child))
         watcher.wait_for_peers(1, timeout_s=10.0)
         # the console (server/, its own process): port 8765, or any free one when taken
         from uvms.scenario import load_scenario, parse_sets, with_overrides
@@ -408,7 +408,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         with socket.socket() as probe:
             port = 8765 if probe.connect_ex(("127.0.0.1", 8765)) != 0 else free_port()
         console = subprocess.Popen(console_command(desc, port, busargs, users_file, console_args),
-                                   env=env, stdout=subprocess.PIPE, text=True, preexec_fn=_supervised)
+                                   env=env, stdout=subprocess.PIPE, text=True, preexec_fn=supervised_child)
         procs.append(console)
         listening = threading.Event()
         seen: dict = {}
@@ -431,7 +431,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         elif not demo:
             say("nothing is armed: log in, Take control and hold ARM (or start with --demo for a demo pilot)")
         plant = subprocess.Popen(cmd + ["sim", *common, *busargs] + (["--lockstep"] if lockstep else []),
-                                 env=env, preexec_fn=_supervised)
+                                 env=env, preexec_fn=supervised_child)
         procs.append(plant)
         say(f"plant and controller on {ep} (robot {bus.robot}); Ctrl-C stops")
         t_last = 0.0
@@ -449,7 +449,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
                 down_until = time.monotonic() + down_s
                 say(f"fault controller-restart: controller killed at t = {t_plant:.3f} s; it starts again in {down_s:g} s")
             if down_until is not None and time.monotonic() >= down_until:
-                procs[0] = subprocess.Popen(ctrl_cmd, env=env, preexec_fn=_supervised)
+                procs[0] = subprocess.Popen(ctrl_cmd, env=env, preexec_fn=supervised_child)
                 down_until = None
                 say("fault controller-restart: controller started again (disarmed: a pilot arms it)")
             while events:
