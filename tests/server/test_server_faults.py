@@ -12,9 +12,7 @@ processes: a real uvicorn server, the controller and the plant on a private loop
 
 from __future__ import annotations
 
-import asyncio
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -22,7 +20,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from console_helpers import started_system  # noqa: E402
-from test_server_api import CEILING_S, _frames  # noqa: E402
+from test_server_api import CEILING_S, answered, frames  # noqa: E402
 
 #: the tank's thrusters (sim/thrusters.py's layout), the third the lateral one
 TANK_THRUSTERS = ["h_aft_stbd", "h_aft_port", "lateral", "vertical"]
@@ -35,25 +33,9 @@ def system(tmp_path_factory):
         yield s
 
 
-def _frames_until(system, until) -> list[dict]:
-    return asyncio.run(_frames(system.url.replace("http", "ws") + "/ws/telemetry", until,
-                               headers=system.admin().ws_headers()))
-
-
-def _answered(c, path: str, body: dict | None = None):
-    """A fault request the plant answers: sent again while the console says nobody answers (503:
-    its 3 s wait ran out on a busy machine), up to CEILING_S."""
-    deadline = time.monotonic() + CEILING_S
-    while True:
-        r = c.get(path) if body is None else c.command("POST", path, body)
-        if r.status_code != 503 or time.monotonic() > deadline:
-            return r
-        time.sleep(0.5)
-
-
 def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system):
     viewer = system.login("viewer")
-    r = _answered(viewer, "/api/faults")  # anyone logged in sees the live faults and the form
+    r = answered(viewer, "GET", "/api/faults")  # anyone logged in sees the live faults and the form
     assert r.status_code == 200, r.text
     form = r.json()["form"]
     assert "thruster-lost" in form and "sensor-bias" in form and "link-loss" in form
@@ -78,11 +60,11 @@ def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system)
                         ({"kind": "thruster-efficiency", "thruster": "lateral", "efficiency": 1.5},
                          "fault.efficiency"),
                         ({"thruster": "lateral"}, "fault.kind: required")):
-        r = _answered(op, "/api/faults/inject", {"fault": table})
+        r = answered(op, "POST", "/api/faults/inject", {"fault": table})
         assert r.status_code == 422, (table, r.text)
         detail = r.json()["detail"]
         assert detail["accepted"] is False and any(says in x for x in detail["reasons"]), (table, detail)
-    assert _answered(op, "/api/faults").json()["live"] == []  # nothing injected by any of them
+    assert answered(op, "GET", "/api/faults").json()["live"] == []  # nothing injected by any of them
     audit = system.audit()
     assert any(a["what"] == "POST /api/faults/inject" and a["who"] == "viewer" and a["outcome"] == "refused"
                and "viewers command nothing" in a["why"] for a in audit)
@@ -93,7 +75,7 @@ def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system)
 def test_a_lost_thruster_acts_at_once_ends_on_time_and_is_said_and_audited(system):
     system.armed_and_tracking(CEILING_S)
     op = system.login("op")  # an operator not holding control (the admin flies): no lease needed
-    r = _answered(op, "/api/faults/inject", {"fault": {"kind": "thruster-lost", "thruster": "lateral",
+    r = answered(op, "POST", "/api/faults/inject", {"fault": {"kind": "thruster-lost", "thruster": "lateral",
                                                        "duration_s": 1.5}})
     assert r.status_code == 200, r.text
     ans = r.json()
@@ -101,7 +83,7 @@ def test_a_lost_thruster_acts_at_once_ends_on_time_and_is_said_and_audited(syste
     assert ans["accepted"] and ans["live"][-1].startswith(f"thruster-lost lateral from t = {t0:.3f} s to t = "
                                                           f"{t0 + 1.5:.3f} s"), ans
     # the plant's thrust: zero on the lateral thruster from the fault's start to its end
-    got = _frames_until(system, lambda fs: fs[-1]["t_s"] > t0 + 3.0)
+    got = frames(system, lambda fs: fs[-1]["t_s"] > t0 + 3.0)
     samples = [s for f in got for s in f["samples"] if s["u_thrust_N"]]
     during = [s["u_thrust_N"][2] for s in samples if t0 + 0.01 < s["t_s"] < t0 + 1.49]
     after = [s["u_thrust_N"][2] for s in samples if t0 + 1.6 < s["t_s"]]
@@ -118,23 +100,23 @@ def test_a_lost_thruster_acts_at_once_ends_on_time_and_is_said_and_audited(syste
     assert any(a["what"] == "fault inject" and a["who"] == "op" and a["outcome"] == "accepted"
                for a in system.audit())
     # the list says it ended
-    live = _answered(op, "/api/faults").json()["live"]
+    live = answered(op, "GET", "/api/faults").json()["live"]
     assert live[-1].endswith("(ended; injected by op)"), live
 
 
 def test_clear_ends_a_permanent_fault_now(system):
     op = system.login("op2")
-    r = _answered(op, "/api/faults/inject", {"fault": {"kind": "sensor-bias", "source": "force", "offset": [0.05]}})
+    r = answered(op, "POST", "/api/faults/inject", {"fault": {"kind": "sensor-bias", "source": "force", "offset": [0.05]}})
     assert r.status_code == 200, r.text
     t0 = r.json()["t_plant_s"]
     assert r.json()["live"][-1].startswith(f"sensor-bias force [0.05] from t = {t0:.3f} s, until cleared")
-    _frames_until(system, lambda fs: fs[-1]["t_s"] > t0 + 0.5)
-    r = _answered(op, "/api/faults/clear", {})
+    frames(system, lambda fs: fs[-1]["t_s"] > t0 + 0.5)
+    r = answered(op, "POST", "/api/faults/clear", {})
     assert r.status_code == 200, r.text
     t1 = r.json()["t_plant_s"]
     assert t1 > t0 and r.json()["live"][-1] == (f"sensor-bias force [0.05] from t = {t0:.3f} s to t = {t1:.3f} s "
                                                 "(ended; injected by op2)")
-    _frames_until(system, lambda fs: fs[-1]["t_s"] > t1 + 0.2)
+    frames(system, lambda fs: fs[-1]["t_s"] > t1 + 0.2)
     texts = [e["text"] for e in op.get("/api/events").json() if e["kind"] == "fault"]
     assert any(f"fault sensor-bias force [0.05] cleared by op2 at t = {t1:.3f} s" in t for t in texts), texts[-5:]
     assert any(a["what"] == "faults clear" and a["who"] == "op2" and a["outcome"] == "accepted"
