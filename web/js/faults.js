@@ -64,13 +64,17 @@ function showLive(live) {
   ul.innerHTML = live.length ? live.map((l) => `<li>${esc(l)}</li>`).join("") : '<li class="dim">none injected in this run</li>';
 }
 
+let misses = 0;  // refreshes answered "no simulator" in a row (a rig): asked less and less often
+
 export async function loadFaults() {
   const res = await api("GET", "/api/faults");
   if (!res.ok) {
     $("faults-card").classList.add("unavailable");
     result("faults-result", "warn", `${reasonsOf(res)}`);
+    misses += 1;
     return false;
   }
+  misses = 0;
   $("faults-card").classList.remove("unavailable");
   showLive(res.data.live || []);
   if (Object.keys(form).length) return true;  // built once: a refresh keeps what is being typed
@@ -100,6 +104,11 @@ async function clear() {
   if (d.live) showLive(d.live);
   if (res.ok) result("faults-result", "ok", `every live fault ended at t = ${Number(d.t_plant_s).toFixed(3)} s`);
   else result("faults-result", "bad", `clear refused:\n${reasonsOf(res)}`);
+}
+
+// the live list: every 5 s, every 60 s while nothing answers (a rig has no simulator)
+export function refreshFaults() {
+  if (misses < 3 || misses % 12 === 0) loadFaults(); else misses += 1;
 }
 
 export function init() {

@@ -74,7 +74,7 @@ async function main() {
   trajectory.loadReference();
   params.loadParams();
   faults.loadFaults();
-  setInterval(faults.loadFaults, 5000);  // a live fault that ends on its own leaves the list
+  setInterval(faults.refreshFaults, 5000);  // a live fault that ends on its own leaves the list
   loadRecordings();
   setInterval(loadRecordings, 5000);
   if (S.me.role === "admin") {
