@@ -221,7 +221,7 @@ def click_send(system, page, attempts: int = 4) -> None:
     which a starved machine (a stale tool position at the server) brings about: settle, send again."""
     for _ in range(attempts):
         page.click("#traj-send")
-        wait_js(page, "!document.querySelector('#traj-result').textContent.includes('sending')", 15, "an answer")
+        wait_js(page, "!document.querySelector('#traj-result').textContent.includes('sending')", CEILING_S, "an answer")
         text = page.locator("#traj-result").inner_text()
         if "new reference" in text:
             return
@@ -259,7 +259,7 @@ def test_a_wrong_password_shows_the_error_and_stays_out(system, browser):
         pg.fill("#login-user", "op")
         pg.fill("#login-pass", "not-the-password")
         pg.click("#login-submit")
-        wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", 15, "the error")
+        wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", CEILING_S, "the error")
         text = pg.locator("#login-result").inner_text()
         assert "try again" in text.lower(), text
         assert pg.url.endswith("/login.html")
@@ -330,7 +330,7 @@ def test_a_click_on_the_panel_in_the_3d_view_adds_a_waypoint(system, page, view_
     for dx, dy in ((0, 0), (40, 0), (0, -40)):  # the centre, right of it, above it
         box = page.locator("#view3d").bounding_box()
         page.mouse.click(box["x"] + box["width"] / 2 + dx, box["y"] + box["height"] / 2 + dy)
-        wait_js(page, f"window.uvms.waypoints.length === {n0 + len(picks) + 1}", 60, "the picked waypoint on the page")
+        wait_js(page, f"window.uvms.waypoints.length === {n0 + len(picks) + 1}", CEILING_S, "the picked waypoint on the page")
         picks.append(js(page, "window.uvms.waypoints[window.uvms.waypoints.length - 1]"))
     assert js(page, "window.uvms.pickedSeq") >= seq0 + 3
     (y0, z0), (y1, z1), (y2, z2) = picks
@@ -340,7 +340,7 @@ def test_a_click_on_the_panel_in_the_3d_view_adds_a_waypoint(system, page, view_
     assert y1 - y0 > 0.08 and abs(z1 - z0) < 0.03, picks
     assert z0 - z2 > 0.08 and abs(y2 - y0) < 0.03, picks
     assert np.allclose(js(page, "window.uvms.waypoints"), picks, atol=1e-4)
-    wait_js(page, "document.querySelector('#traj-result').textContent.includes('preview')", 10, "the preview")
+    wait_js(page, "document.querySelector('#traj-result').textContent.includes('preview')", CEILING_S, "the preview")
     assert js(page, "window.uvms.previewPts.length") > 10
     page.click("#wp-clear")
     page.click("[data-cam=side]")
@@ -368,7 +368,7 @@ def test_the_console_loads_with_every_link_up(system, page):
     wait_js(page, "document.querySelector('#st-state').textContent !== '?'")
     assert page.locator("#estop").is_visible()
     assert page.locator("#me-user").inner_text() == "op" and page.locator("#me-role").inner_text() == "operator"
-    wait_js(page, "document.querySelector('#st-pilot').textContent === 'op (you)'", 10, "op shown in control")
+    wait_js(page, "document.querySelector('#st-pilot').textContent === 'op (you)'", CEILING_S, "op shown in control")
     assert page.locator("#params tbody tr").count() >= 20  # every live parameter, with its unit
     assert page.locator("tr[data-key='performance.position.rho_inf'] td").nth(2).inner_text() == "m"
     # the pilot has every command control but the ones for taking control and the admin's
@@ -376,15 +376,15 @@ def test_the_console_loads_with_every_link_up(system, page):
                    ".map(e => e.dataset.cmd + ':' + (e.id || e.dataset.key))")
     assert sorted({x.split(":")[0] for x in off}) == ["admin", "force", "take"], off
     assert page.locator("#admin").is_hidden()
-    wait_js(page, "window.uvms.heartbeats > 4", 10, "heartbeats on the websocket")
+    wait_js(page, "window.uvms.heartbeats > 4", CEILING_S, "heartbeats on the websocket")
     assert not page.errors, page.errors
 
 
 def test_the_force_plot_updates(system, page):
     n0 = int(page.locator("#plot-force").get_attribute("data-n") or 0)
     s0 = js(page, "window.uvms.samples")
-    wait_js(page, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", 40, "the force plot's data grows")
-    wait_js(page, f"window.uvms.samples > {s0 + 20}", 40, "samples keep arriving")
+    wait_js(page, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", CEILING_S, "the force plot's data grows")
+    wait_js(page, f"window.uvms.samples > {s0 + 20}", CEILING_S, "samples keep arriving")
     pts = int(page.locator("#plot-force").get_attribute("data-points"))
     assert 0 < pts <= 2400  # a bounded window
     t = js(page, "window.uvms.cols.t.slice(-50)")
@@ -402,15 +402,15 @@ def test_a_new_trajectory_moves_the_target_then_the_tool(system, page):
     page.fill("#wp-speed", "0.03")
     page.fill("#wp-points", f"{goal[0]}, {goal[1]}")  # from the tool, wherever it is when sent
     page.click("#traj-preview")
-    wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", 10, "preview")
+    wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", CEILING_S, "preview")
     assert "ok" in page.locator("#traj-result").get_attribute("class")
     prev = js(page, "window.uvms.previewPts")
     # from the tool where the server saw it at the preview (it may have wandered a little since)
     assert prev[0] == pytest.approx(start, abs=0.015) and prev[-1] == pytest.approx(goal, abs=1e-6)
     click_send(system, page)
     # the target moves first (1 s of minimum-jerk motion), then the tool follows
-    wait_js(page, f"Math.abs(window.uvms.target[0] - ({goal[0]})) < 1e-3", 20, "target at the goal")
-    wait_js(page, f"window.uvms.tool[1] - ({tool[1]}) > 0.015", 20, "tool following")
+    wait_js(page, f"Math.abs(window.uvms.target[0] - ({goal[0]})) < 1e-3", CEILING_S, "target at the goal")
+    wait_js(page, f"window.uvms.tool[1] - ({tool[1]}) > 0.015", CEILING_S, "tool following")
     # the whole page in the viewport (plots off screen are not redrawn), for the picture
     page.set_viewport_size({"width": 1600, "height": 1620})
     time.sleep(1.0)
@@ -495,7 +495,7 @@ def test_an_infeasible_parameter_is_refused_with_its_reason_and_nothing_changes(
     box = page.locator(f"input[data-key='{key}']")
     box.fill("1e-7")
     page.click(f"button[data-apply='{key}']")
-    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", 10, "refusal")
+    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", CEILING_S, "refusal")
     text = page.locator("#params-result").inner_text()
     assert "nothing changed" in text and ("envelope y" in text or "envelope z" in text), text
     assert "bad" in page.locator("#params-result").get_attribute("class")
@@ -518,7 +518,7 @@ def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page, view
     page.fill("#cc-ramp", "2")
     assert page.locator("#cc-cy").is_disabled()  # computed from the tool
     page.click("#traj-preview")
-    wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", 10, "preview")
+    wait_js(page, "document.querySelector('#traj-result').textContent.includes('feasible')", CEILING_S, "preview")
     assert "ok" in page.locator("#traj-result").get_attribute("class"), page.locator("#traj-result").inner_text()
     prev = np.asarray(js(page, "window.uvms.previewPts"))
     centre = np.array([tool[1] - r, tool[2]])  # phase 0: the tool is at +y from the centre
@@ -642,7 +642,7 @@ def test_hold_pose_is_a_press_and_keeps_the_controller_armed_until_disarm(system
 def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
     ensure_control(page)
     page.click("#estop")
-    wait_js(page, "document.querySelector('#estop').textContent.includes('LATCHED')", 10, "latched")
+    wait_js(page, "document.querySelector('#estop').textContent.includes('LATCHED')", CEILING_S, "latched")
     assert system.status()["controller_state"] == "estop"
     time.sleep(1.5)
     u = js(page, "window.uvms.cols.thr.map(a => a[a.length - 1])")
@@ -653,7 +653,7 @@ def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
     assert "reset" in text
     assert "LATCHED" in page.locator("#estop").inner_text()
     page.click("#reset")
-    wait_js(page, "!document.querySelector('#estop').textContent.includes('LATCHED')", 10, "unlatched")
+    wait_js(page, "!document.querySelector('#estop').textContent.includes('LATCHED')", CEILING_S, "unlatched")
     assert system.status()["controller_state"] == "disarmed"
     assert not page.errors, page.errors
 
@@ -670,7 +670,7 @@ def test_a_viewer_finds_every_command_control_disabled_while_plots_update(system
     pg = open_page(browser, system, "viewer")
     PAGES["viewer"] = pg
     assert pg.locator("#me-role").inner_text() == "viewer"
-    wait_js(pg, "document.querySelectorAll('#params tbody tr').length >= 20", 20, "the parameter rows")
+    wait_js(pg, "document.querySelectorAll('#params tbody tr').length >= 20", CEILING_S, "the parameter rows")
     # every control of the page is a command control (data-cmd) or one only for looking (data-view):
     # a new control without either fails here
     unmarked = js(pg, "[...document.querySelectorAll('button, input, select, textarea')]"
@@ -702,8 +702,8 @@ def test_a_viewer_finds_every_command_control_disabled_while_plots_update(system
     assert js(pg, "window.uvms.jogs || 0") == 0
     # ... while the plots update and the pilot is shown
     n0 = int(pg.locator("#plot-force").get_attribute("data-n") or 0)
-    wait_js(pg, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", 40, "the viewer's force plot grows")
-    wait_js(pg, "document.querySelector('#st-pilot').textContent === 'op'", 10, "op shown in control")
+    wait_js(pg, f"+document.querySelector('#plot-force').dataset.n > {n0 + 20}", CEILING_S, "the viewer's force plot grows")
+    wait_js(pg, "document.querySelector('#st-pilot').textContent === 'op'", CEILING_S, "op shown in control")
     assert not sent, sent
     assert system.status()["controller_state"] != "estop"
     shot(pg, "viewer.png")
@@ -790,7 +790,7 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
     ensure_control(page)
     op2 = open_page(browser, system, "op2")
     PAGES["op2"] = op2
-    wait_js(op2, "document.querySelector('#st-pilot').textContent === 'op'", 10, "op shown in control on op2's page")
+    wait_js(op2, "document.querySelector('#st-pilot').textContent === 'op'", CEILING_S, "op shown in control on op2's page")
     # an operator without control: e-stop, preview, camera and Take control only
     enabled = set(js(op2, "[...document.querySelectorAll('[data-cmd]')].filter(e => !e.disabled).map(e => e.dataset.cmd)"))
     # (and an alarm's Acknowledge / Shelve, when one is listed: any operator may, server/routes/ops.py)
@@ -814,15 +814,15 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
     op2.locator("#takeover").wait_for(state="visible", timeout=10_000)
     assert "op asks for control" in op2.locator("#takeover").inner_text()
     op2.click("#takeover-keep")
-    wait_js(op2, "document.querySelector('#control-result').textContent.includes('You kept control')", 10, "op2 kept it")
+    wait_js(op2, "document.querySelector('#control-result').textContent.includes('You kept control')", CEILING_S, "op2 kept it")
     op2.locator("#takeover").wait_for(state="hidden", timeout=10_000)
     for pg in (page, op2):
-        wait_js(pg, "window.uvms.leaseRequest === null || window.uvms.leaseRequest === undefined", 10, "no request left")
+        wait_js(pg, "window.uvms.leaseRequest === null || window.uvms.leaseRequest === undefined", CEILING_S, "no request left")
     assert js(op2, "window.uvms.holding") and not js(page, "window.uvms.holding")
     assert js(page, "document.querySelector('#st-pilot').textContent") == "op2"
     viewer = PAGES.get("viewer")
     if viewer is not None:
-        wait_js(viewer, "document.querySelector('#st-pilot').textContent === 'op2'", 10, "the viewer shows op2")
+        wait_js(viewer, "document.querySelector('#st-pilot').textContent === 'op2'", CEILING_S, "the viewer shows op2")
 
 
 def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system, browser, page):
@@ -833,7 +833,7 @@ def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system
         op2.click("#take-control")
         page.locator("#takeover").wait_for(state="visible", timeout=10_000)
         page.click("#takeover-give")
-        wait_js(op2, "window.uvms.holding", 10, "op2 in control")
+        wait_js(op2, "window.uvms.holding", CEILING_S, "op2 in control")
     # op2 arms from its page (an arm under a lease: the controller binds it to the pilot stream)
     # (without contact an arm approaches the panel first: armed too, bound to the pilot as well)
     watchers = [page] + ([PAGES["viewer"]] if "viewer" in PAGES else [])
@@ -860,7 +860,7 @@ def test_a_pilot_that_closes_its_page_loses_control_and_the_robot_disarms(system
     for pg in watchers:
         wait_js(pg, "document.querySelector('#st-pilot').textContent === 'nobody'", 3 * LEASE_S + 10,
                 "nobody in control after the lease")
-        wait_js(pg, "document.querySelector('#st-armed').textContent === 'no'", 10, "disarmed shown")
+        wait_js(pg, "document.querySelector('#st-armed').textContent === 'no'", CEILING_S, "disarmed shown")
         assert "Nobody is in control" in pg.locator("#control-who").inner_text()
     st = system.status()
     assert st["pilot"] is None and not st["armed"] and st["controller_state"] != "armed"
@@ -880,7 +880,7 @@ def test_too_many_failed_logins_lock_the_login_with_a_countdown(system, browser)
         for _ in range(8):  # 5 failures for a name or an address within 5 minutes lock it
             pg.fill("#login-pass", "not-the-password")
             pg.click("#login-submit")
-            wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", 15, "an answer")
+            wait_js(pg, "document.querySelector('#login-result').classList.contains('bad')", CEILING_S, "an answer")
             if "Too many" in pg.locator("#login-result").inner_text():
                 break
             pg.evaluate("() => { document.querySelector('#login-result').className = 'result'; }")
@@ -902,6 +902,6 @@ def test_too_many_failed_logins_lock_the_login_with_a_countdown(system, browser)
                 assert time.monotonic() < deadline, pg.locator("#login-result").inner_text()
                 wait_js(pg, "!document.querySelector('#login-submit').disabled", 330, "the lock's end")
                 pg.fill("#login-pass", system.users["op2"][1])
-        wait_js(pg, "window.uvms && window.uvms.me.user === 'op2'", 20, "op2 on the console")
+        wait_js(pg, "window.uvms && window.uvms.me.user === 'op2'", CEILING_S, "op2 on the console")
     finally:
         ctx.close()

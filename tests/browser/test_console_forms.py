@@ -17,7 +17,7 @@ Every wait is on the page's state, with ceilings that only end a hang on a loade
 from __future__ import annotations
 
 import pytest
-from test_console_browser import ARGS, ARTIFACTS, BROWSER_MAX_SPEED, CHROMIUM, CEILING_MS, js, login, settle, wait_js  # noqa: F401
+from test_console_browser import ARGS, ARTIFACTS, BROWSER_MAX_SPEED, CHROMIUM, CEILING_MS, CEILING_S, js, login, settle, wait_js  # noqa: F401
 
 from console_helpers import started_system  # noqa: E402  (tests/server, put on sys.path by the import above)
 
@@ -83,7 +83,7 @@ def page(system):
 
 def test_at_1366_every_control_is_reachable_and_the_parameters_are_grouped(system, page):
     settle(system, page)  # op in control, the controller armed and tracking
-    wait_js(page, "document.querySelectorAll('#params tr[data-key]').length >= 40", 60, "the parameter rows")
+    wait_js(page, "document.querySelectorAll('#params tr[data-key]').length >= 40", CEILING_S, "the parameter rows")
     assert js(page, "window.innerWidth") == W
     assert js(page, "document.documentElement.scrollWidth") <= W, "the page scrolls sideways"
     assert js(page, OUTSIDE) == []
@@ -113,7 +113,7 @@ def test_at_1366_every_control_is_reachable_and_the_parameters_are_grouped(syste
 def test_the_force_readout_shows_the_received_force_its_band_and_margin(system, page):
     settle(system, page)
     u0 = int(js(page, "document.querySelector('#force-readout').dataset.updates || 0"))
-    wait_js(page, f"+document.querySelector('#force-readout').dataset.updates > {u0 + 30}", 60, "the readout updates")
+    wait_js(page, f"+document.querySelector('#force-readout').dataset.updates > {u0 + 30}", CEILING_S, "the readout updates")
     got = js(page, """(() => {
       const el = document.querySelector('#force-readout'), c = window.uvms.cols;
       const f = +el.dataset.f, m = +el.dataset.margin;
@@ -136,7 +136,7 @@ def test_the_force_readout_shows_the_received_force_its_band_and_margin(system, 
     assert got["visible"] and got["big"] >= 28, got  # a large readout, on screen
     # it follows the samples: later, the readout shows a later sample
     t0 = js(page, "window.uvms.cols.t[window.uvms.cols.t.length - 1]")
-    wait_js(page, f"window.uvms.cols.t[window.uvms.cols.t.length - 1] > {t0} + 0.5", 60, "0.5 s of samples")
+    wait_js(page, f"window.uvms.cols.t[window.uvms.cols.t.length - 1] > {t0} + 0.5", CEILING_S, "0.5 s of samples")
     k1 = js(page, "(() => { const c = window.uvms.cols, f = +document.querySelector('#force-readout').dataset.f;"
                   " let k = c.ff.length - 1; while (k >= 0 && c.ff[k] !== f) k--; return k >= 0 ? c.t[k] : null; })()")
     assert k1 is not None and k1 > t0 - 0.2
@@ -144,7 +144,7 @@ def test_the_force_readout_shows_the_received_force_its_band_and_margin(system, 
 
 def test_error_plots_are_in_mm_and_mrad_with_at_least_three_ticks(system, page):
     settle(system, page)
-    wait_js(page, "window.uvms.plots.y.data[0].length > 50", 60, "the e_y plot's data")
+    wait_js(page, "window.uvms.plots.y.data[0].length > 50", CEILING_S, "the e_y plot's data")
     for ch, i in (("y", 1), ("z", 2), ("o1", 3)):
         got = js(page, f"""(() => {{ const u = window.uvms.plots.{ch}, n = u.data[0].length, c = window.uvms.cols;
           const k = c.t.lastIndexOf(u.data[0][n - 1]);
@@ -168,7 +168,7 @@ def test_a_force_ceiling_beyond_the_robot_limit_is_refused_through_the_page(syst
     box.scroll_into_view_if_needed()
     box.fill(f"{sent:g}")
     page.click(f"button[data-apply='{key}']")
-    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", 30, "the refusal")
+    wait_js(page, "document.querySelector('#params-result').textContent.includes('refused')", CEILING_S, "the refusal")
     text = page.locator("#params-result").inner_text()
     assert "ceiling f_max (performance.force_max_N) refused, nothing changed" in text, text
     assert f"{key}: {sent:g} N is above the highest allowed value {desc['force_max_N']:g} N" in text, text
@@ -184,22 +184,22 @@ def test_a_fault_is_refused_then_injected_through_the_faults_card(system, page):
     value is refused naming its key and nothing is injected, a good one is injected at the plant's
     time now and listed with who injected it."""
     settle(system, page)
-    wait_js(page, "document.querySelectorAll('#fault-kind option').length >= 10", 60, "the fault kinds")
+    wait_js(page, "document.querySelectorAll('#fault-kind option').length >= 10", CEILING_S, "the fault kinds")
     page.select_option("#fault-kind", "thruster-efficiency")
-    wait_js(page, "!!document.querySelector('#fault-f-thruster')", 10, "the kind's fields")
+    wait_js(page, "!!document.querySelector('#fault-f-thruster')", CEILING_S, "the kind's fields")
     opts = js(page, "[...document.querySelectorAll('#fault-f-thruster option')].map(o => o.textContent)")
     assert opts == ["h_aft_stbd", "h_aft_port", "lateral", "vertical"], opts
     page.select_option("#fault-f-thruster", "lateral")
     page.fill("#fault-f-efficiency", "1.5")
     page.fill("#fault-f-duration_s", "2")
     page.click("#fault-inject")
-    wait_js(page, "document.querySelector('#faults-result').textContent.includes('refused')", 60, "the refusal")
+    wait_js(page, "document.querySelector('#faults-result').textContent.includes('refused')", CEILING_S, "the refusal")
     text = page.locator("#faults-result").inner_text()
     assert "thruster-efficiency refused, nothing injected" in text and "fault.efficiency: must be >= 0 and < 1" in text, text
     assert "thruster-efficiency" not in page.locator("#faults-live").inner_text()
     page.fill("#fault-f-efficiency", "0.5")
     page.click("#fault-inject")
-    wait_js(page, "document.querySelector('#faults-result').textContent.includes('injected at t =')", 60, "the injection")
+    wait_js(page, "document.querySelector('#faults-result').textContent.includes('injected at t =')", CEILING_S, "the injection")
     live = page.locator("#faults-live").inner_text()
     assert "thruster-efficiency lateral at 0.5 x from t =" in live and "injected by op" in live, live
     audit = [a for a in system.audit() if a.get("what") == "fault inject" and a.get("who") == "op"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from test_console_browser import ARGS, BROWSER_MAX_SPEED, CHROMIUM, js, login, wait_js  # noqa: F401  (skips without chromium)
+from test_console_browser import ARGS, BROWSER_MAX_SPEED, CEILING_S, CHROMIUM, js, login, wait_js  # noqa: F401  (skips without chromium)
 
 from console_helpers import started_system  # noqa: E402  (tests/server, put on sys.path by the import above)
 
@@ -45,7 +45,7 @@ def system(tmp_path_factory):
 def console_up(pg) -> None:
     """The page's console has run (its 3D view applied: scene.show comes before the telemetry
     socket) and a telemetry frame is in."""
-    wait_js(pg, "window.uvms && window.uvms.cols !== null && window.uvms.frames > 0", 60, "the console with its frames")
+    wait_js(pg, "window.uvms && window.uvms.cols !== null && window.uvms.frames > 0", CEILING_S, "the console with its frames")
 
 
 def test_the_3d_switch_turns_the_view_off_and_on_and_is_remembered(system):
@@ -79,10 +79,10 @@ def test_the_3d_switch_turns_the_view_off_and_on_and_is_remembered(system):
             # on: viser's canvas, none of viser's own panels over it, its frames drawn (paced)
             pg.click("#view3d-switch")
             assert js(pg, "localStorage.getItem('uvms.view3d')") == "on"
-            wait_js(pg, f"{FRAME}.src.includes('/viser/')", 30, "3D on")
+            wait_js(pg, f"{FRAME}.src.includes('/viser/')", CEILING_S, "3D on")
             assert viser_requests, "the frame fetched nothing from /viser/"
             wait_js(pg, CANVAS, 180, "viser's canvas in the frame")
-            wait_js(pg, f"!!{FRAME}.contentDocument.getElementById('uvms-hide-viser')", 60, "viser's panels hidden")
+            wait_js(pg, f"!!{FRAME}.contentDocument.getElementById('uvms-hide-viser')", CEILING_S, "viser's panels hidden")
             wait_js(pg, f"{FRAME}.contentWindow.__uvmsPaced === true && window.uvms.frames3d >= 2", 180,
                     "the 3D view drawing its (paced) frames")
             # viser shows an "Inactive" bar with its buttons until its websocket is up: wait for its
@@ -97,8 +97,8 @@ def test_the_3d_switch_turns_the_view_off_and_on_and_is_remembered(system):
 
             # off while it renders: a real click on the switch, then the frame is emptied
             pg.click("#view3d-switch")
-            wait_js(pg, f"{FRAME}.src === 'about:blank'", 60, "3D off")
-            wait_js(pg, f"!({CANVAS})", 60, "no canvas left in the frame")
+            wait_js(pg, f"{FRAME}.src === 'about:blank'", CEILING_S, "3D off")
+            wait_js(pg, f"!({CANVAS})", CEILING_S, "no canvas left in the frame")
             assert js(pg, "localStorage.getItem('uvms.view3d')") == "off"
             assert note.is_visible() and note.inner_text().startswith("The 3D view is off. Tick"), note.inner_text()
             assert not pg.locator("#view3d-paced").is_visible()
@@ -113,11 +113,11 @@ def test_the_3d_switch_turns_the_view_off_and_on_and_is_remembered(system):
 
             # remembered on: ticked again, a reload brings the view back (the choice beats the default)
             pg.click("#view3d-switch")
-            wait_js(pg, f"{FRAME}.src.includes('/viser/')", 30, "3D on again")
+            wait_js(pg, f"{FRAME}.src.includes('/viser/')", CEILING_S, "3D on again")
             pg.reload()
             console_up(pg)
             assert js(pg, "document.querySelector('#view3d-switch').checked") is True
-            wait_js(pg, f"{FRAME}.src.includes('/viser/')", 30, "3D on after the reload")
+            wait_js(pg, f"{FRAME}.src.includes('/viser/')", CEILING_S, "3D on after the reload")
             wait_js(pg, CANVAS, 180, "viser's canvas after the reload")
             assert js(pg, "localStorage.getItem('uvms.view3d')") == "on"
             assert errors == []
