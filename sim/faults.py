@@ -476,7 +476,8 @@ def live_fault(table: dict, t_now_s: float, thruster_names: tuple[str, ...], n_j
                               "duration_s (0 = until cleared) instead"])
     if table.get("kind") == "controller-restart":
         raise LiveFaultError(["fault.kind: \"controller-restart\" is a process fault, not the plant's: "
-                              "kill the controller process (uvms up restarts it), or put it in the scenario's [[faults]]"])
+                              "put it in the scenario's [[faults]] (uvms up then kills and restarts the controller), or stop the "
+                              "controller process and start it again yourself"])
     try:
         f = _LiveTable.model_validate({"fault": {**table, "start_s": max(float(t_now_s), 0.0)}}).fault
     except ValidationError as exc:
