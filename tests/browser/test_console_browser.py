@@ -791,10 +791,11 @@ def test_a_takeover_request_asks_the_holder_who_gives_control(system, browser, p
     op2 = open_page(browser, system, "op2")
     PAGES["op2"] = op2
     wait_js(op2, "document.querySelector('#st-pilot').textContent === 'op'", CEILING_S, "op shown in control on op2's page")
-    # an operator without control: e-stop, preview, camera and Take control only
+    # an operator without control: e-stop, preview, camera, the simulator's live faults (no lease:
+    # docs/faults.md "Live faults") and Take control only
     enabled = set(js(op2, "[...document.querySelectorAll('[data-cmd]')].filter(e => !e.disabled).map(e => e.dataset.cmd)"))
     # (and an alarm's Acknowledge / Shelve, when one is listed: any operator may, server/routes/ops.py)
-    assert enabled - {"alarm"} == {"estop", "preview", "camera", "take"}, enabled
+    assert enabled - {"alarm"} == {"estop", "preview", "camera", "fault", "take"}, enabled
     assert "op is in control" in op2.locator("#arm").get_attribute("title")
     op2.click("#take-control")
     wait_js(op2, "document.querySelector('#control-result').textContent.includes('waiting for the answer (it lapses after 60 s)')",
