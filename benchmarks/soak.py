@@ -463,8 +463,15 @@ def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0,
         with open(out, "w") as fo, open(err, "w") as fe:
             # its own process group (a terminal's Ctrl-C reaches the soak, which stops them in order),
             # and SIGTERM when the soak dies however it dies: no orphan runs on
+            also = kw.pop("preexec_fn", None)  # the clients' own (SCHED_IDLE), after ours
+
+            def child() -> None:
+                supervised_child()
+                if also is not None:
+                    also()
+
             p = subprocess.Popen(cmd, env=kw.pop("env", env), stdout=fo, stderr=fe, text=True, cwd=work,
-                                 preexec_fn=supervised_child, **kw)
+                                 preexec_fn=child, **kw)
         procs[name] = p
         return p
 
