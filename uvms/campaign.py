@@ -863,7 +863,7 @@ def _same(a: Any, b: Any) -> bool:
 
 def replay(out_dir: Path, run: int, stream=None) -> tuple[int, dict, list[str], bool]:
     """Re-run row ``run`` of the campaign in ``out_dir`` with every output of ``uvms run``
-    (timeseries.csv, summary.json, scenario.toml, run.rrd, the figures) into
+    (timeseries.parquet, summary.json, scenario.toml, run.rrd, the figures) into
     ``DIR/replay-RUN/``. Returns (exit status of the run: 0 held, 1 not, the replay's row, the
     columns whose value differs from the stored row: none, bit for bit, or the status is 1,
     whether the code is the one that wrote the row: a row may differ when it is not)."""

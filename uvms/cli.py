@@ -321,8 +321,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     s = _scenario_with_sets(args)
     out = Path(args.out)
     try:
-        status, summary = execute_run(s, out, recording=not args.no_recording,
-                                      report_figures=args.report, stop_on_breach=args.stop_on_breach)
+        status, summary = execute_run(s, out, recording=not args.no_recording, report_figures=args.report,
+                                      stop_on_breach=args.stop_on_breach, csv=args.csv)
     except DesignRefused as exc:
         _err(f"uvms run: {exc}")
         _err("Change the [performance] envelopes, the initial state, the control period or the sensing "
@@ -340,14 +340,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _add_run(sub: Any) -> None:
     p = sub.add_parser("run", help="run a scenario offline and write its outputs",
-                       description="Run a scenario in closed loop (no bus) and write timeseries.csv, summary.json, "
-                                   "scenario.toml and run.rrd into --out. Exit 0 when the envelopes held, 1 on a "
+                       description="Run a scenario in closed loop (no bus) and write timeseries.parquet (and "
+                                   "timeseries.csv with --csv), summary.json, scenario.toml and run.rrd into --out. Exit 0 when the envelopes held, 1 on a "
                                    "breach, 2 for bad input.")
     p.add_argument("--scenario", required=True, metavar="FILE|NAME", help="a built-in name (uvms scenarios) or a TOML file")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--duration", type=_positive_float, metavar="S", help="override duration_s")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key, e.g. contact.stiffness=900 (repeatable)")
     p.add_argument("--no-recording", action="store_true", help="skip run.rrd")
+    p.add_argument("--csv", action="store_true", help="also write timeseries.csv (the same columns as timeseries.parquet)")
     p.add_argument("--report", action="store_true", help="also draw the paper's figures 4-7 (as uvms report)")
     p.add_argument("--stop-on-breach", action="store_true", help="stop at the first breach instead of running on in the safe behaviour")
     p.set_defaults(handler=_cmd_run)
@@ -396,8 +397,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from uvms.report import main_report
 
     d = Path(args.run_dir)
-    if not (d / "timeseries.csv").is_file():
-        _err(f"uvms report: {d}/timeseries.csv not found; give a directory written by `uvms run --out DIR`")
+    if not (d / "timeseries.parquet").is_file() and not (d / "timeseries.csv").is_file():
+        _err(f"uvms report: no timeseries.parquet or timeseries.csv in {d}; give a directory written by "
+             "`uvms run --out DIR`")
         return EXIT_BAD_INPUT
     for path in main_report(d):
         print(path)
@@ -835,6 +837,40 @@ def _add_urdf(sub: Any) -> None:
     p.set_defaults(handler=_cmd_urdf)
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from uvms.export import export_mcap
+
+    try:
+        path, counts = export_mcap(Path(args.run_dir), Path(args.out) if args.out else None)
+    except FileNotFoundError as exc:
+        _err(f"uvms export mcap: {exc}")
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        _err(f"uvms export mcap: cannot write {args.out or Path(args.run_dir) / 'run.mcap'}: "
+             f"{exc.strerror or exc}; choose a writable --out")
+        return EXIT_FAILED
+    size = path.stat().st_size / 1e6
+    print(f"uvms export mcap: wrote {path} ({size:.1f} MB: " +
+          ", ".join(f"{n} {t}" for t, n in counts.items()) + "); open it in Foxglove")
+    return EXIT_OK
+
+
+def _add_export(sub: Any) -> None:
+    p = sub.add_parser("export", help="export a run directory for other tools (mcap: Foxglove, ROS 2)",
+                       description="Export a run directory written by `uvms run --out DIR`.")
+    fmt = p.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    m = fmt.add_parser("mcap", help="one MCAP file (JSON messages with their schemas) for Foxglove and ROS 2 users",
+                       description="Write RUN as MCAP (uvms/export.py): /uvms/sample (every column of "
+                                   "timeseries.parquet, every row), /tf (world -> vehicle, NED as the run's "
+                                   "columns, at most every 20 ms), /uvms/events (foxglove.Log); times are the "
+                                   "run's simulated time. Exit 2 when RUN is not a run directory.")
+    m.add_argument("run_dir", metavar="RUN", help="a directory written by `uvms run --out RUN`")
+    m.add_argument("--out", "-o", metavar="FILE", help="default: RUN/run.mcap")
+    m.set_defaults(handler=_cmd_export)
+
+
 # --------------------------------------------------------------------------------------------
 # The parser
 # --------------------------------------------------------------------------------------------
@@ -853,6 +889,7 @@ COMMANDS: dict[str, Register] = {
     "users": _add_users,
     "campaign": _add_campaign,
     "urdf": _add_urdf,
+    "export": _add_export,
 }
 """Subcommand name -> the function that registers it. Add ``run``, ``design``, ``report``, ``up`` here."""
 

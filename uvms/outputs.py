@@ -1,4 +1,5 @@
-"""A run's files (README.md, Set up and run): timeseries.csv, summary.json, scenario.toml, run.rrd.
+"""A run's files (README.md, Set up and run): timeseries.parquet (timeseries.csv on request),
+summary.json, scenario.toml, run.rrd.
 
 ``summarise`` turns a :class:`RunData` into the summary dict; ``write_run`` writes everything
 into a directory. Writers only read the run.
@@ -53,11 +54,26 @@ def write_csv(run: RunData, path: Path) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
 
 
+def write_parquet(run: RunData, path: Path) -> None:
+    """The time series as Parquet (pyarrow, zstd): one float64 column per name of
+    ``rundata.column_names``, in order, the same numbers as the CSV's to the last bit (the CSV
+    rounds to 9 significant digits)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table({c: np.asarray(run.columns[c], dtype=float) for c in run.columns})
+    # byte-stream-split floats compress about 1.5x better than plain ones under zstd (measured
+    # on paper-sim: 5.4 against 8.2 MB for 10 s), and stay exact
+    pq.write_table(table, path, compression="zstd", use_dictionary=False, use_byte_stream_split=True)
+
+
 def write_run(run: RunData, scenario_toml: str, out_dir: Path, completed: bool = True,
-              recording: bool = True) -> dict:
-    """Write every output of a run into ``out_dir``; returns the summary."""
+              recording: bool = True, csv: bool = False) -> dict:
+    """Write every output of a run into ``out_dir`` (``csv``: timeseries.csv too); returns the summary."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_csv(run, out_dir / "timeseries.csv")
+    write_parquet(run, out_dir / "timeseries.parquet")
+    if csv:
+        write_csv(run, out_dir / "timeseries.csv")
     summary = summarise(run, completed)
     (out_dir / "scenario.toml").write_text(scenario_toml)
     if recording:

@@ -1,7 +1,7 @@
 """The paper's figures 4-7 (and an overview for the README) as PNG, from a run.
 
 ``write_report(run, out_dir)`` draws from a :class:`~uvms.rundata.RunData`; ``main_report(run_dir)``
-(what ``uvms report DIR`` calls) first rebuilds one from a run directory's ``timeseries.csv`` and
+(what ``uvms report DIR`` calls) first rebuilds one from a run directory's ``timeseries.parquet`` and
 ``summary.json`` (:func:`load_run_dir`).
 
 matplotlib is imported inside the drawing functions and used through its object API with the Agg
@@ -152,15 +152,28 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
+def read_timeseries(run_dir: Path) -> dict[str, np.ndarray]:
+    """A run directory's time series: ``timeseries.parquet`` (what ``uvms run`` writes), else
+    ``timeseries.csv`` (``uvms run --csv``, or a directory of older code): name -> column."""
+    run_dir = Path(run_dir)
+    pq_path = run_dir / "timeseries.parquet"
+    if pq_path.is_file():
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(pq_path)
+        return {c: t.column(c).to_numpy() for c in t.column_names}
+    return _read_csv(run_dir / "timeseries.csv")
+
+
 def load_run_dir(run_dir: Path) -> RunData:
     """A :class:`RunData` view of a run directory written by ``uvms run --out DIR``.
 
-    Columns from ``timeseries.csv``; ``force_min_N``/``force_max_N``, the events (or the first
+    Columns from ``timeseries.parquet`` (or ``timeseries.csv``); ``force_min_N``/``force_max_N``, the events (or the first
     breach), scenario and mode from ``summary.json``, the force limits falling back to
     ``scenario.toml``'s ``[performance]``. No 3D snapshots, no geometry: enough for the figures.
     """
     run_dir = Path(run_dir)
-    columns = _read_csv(run_dir / "timeseries.csv")
+    columns = read_timeseries(run_dir)
     summary = {}
     if (run_dir / "summary.json").is_file():
         summary = json.loads((run_dir / "summary.json").read_text())

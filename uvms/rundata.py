@@ -1,7 +1,8 @@
 """What a run leaves behind, as data: the per-sample columns and the 3D snapshots.
 
 The offline loop fills a :class:`RunData`; the writers (CSV, summary, Rerun recording, report
-figures) only read it. Column names are the contract of README.md, Set up and run (``timeseries.csv``).
+figures) only read it. Column names are the contract of README.md, Set up and run (``timeseries.parquet``,
+``timeseries.csv``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from uvms.core.channels import CHANNELS
 
 
 def column_names(n_zeta: int, n_joints: int, n_thrusters: int) -> list[str]:
-    """Every column of ``timeseries.csv``, in order.
+    """Every column of ``timeseries.parquet`` (and ``timeseries.csv``), in order.
 
     Units: ``_N`` newtons, ``_m`` metres, ``_rad`` radians, ``_s`` seconds; the errors e_* and
     envelopes rho_*, lo_*, hi_* are in their channel's unit (N for f, m for y and z, and the

@@ -230,8 +230,9 @@ class Progress:
 
 
 def execute_run(scenario, out_dir: Path, recording: bool = True, report_figures: bool = False,
-                stop_on_breach: bool = False) -> tuple[int, dict]:
-    """Run a scenario and write its outputs; returns (exit status, summary)."""
+                stop_on_breach: bool = False, csv: bool = False) -> tuple[int, dict]:
+    """Run a scenario and write its outputs (``csv``: timeseries.csv beside the Parquet); returns
+    (exit status, summary)."""
     from uvms.outputs import write_run
     from uvms.scenario import dump_scenario
 
@@ -242,7 +243,7 @@ def execute_run(scenario, out_dir: Path, recording: bool = True, report_figures:
     progress.done()
     run.meta["design_warnings"] = [f"{c.name} ({c.channel}): {c.detail}"
                                    for c in prep.report.warnings]
-    summary = write_run(run, dump_scenario(scenario), out_dir, recording=recording)
+    summary = write_run(run, dump_scenario(scenario), out_dir, recording=recording, csv=csv)
     if report_figures:
         from uvms.report import main_report
 

@@ -15,7 +15,7 @@ from uvms.compose import plant_from_scenario
 from uvms.loop import run_closed_loop
 from uvms.verdict import envelope_violations
 from uvms.runner import build_controller
-from uvms.report import load_run_dir
+from uvms.report import load_run_dir, read_timeseries
 from uvms.scenario import load_scenario, loads_scenario
 
 UVMS = Path(sys.executable).with_name("uvms")
@@ -35,7 +35,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 @pytest.fixture(scope="module")
 def tank_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("tank")
-    proc = uvms("run", "--scenario", "tank", "--out", str(out), "--duration", "3")
+    proc = uvms("run", "--scenario", "tank", "--out", str(out), "--duration", "3", "--csv")
     return out, proc
 
 
@@ -43,9 +43,14 @@ def test_run_writes_every_output_with_exact_counts(tank_run):
     out, proc = tank_run
     assert proc.returncode in (0, 1), proc.stderr
     assert "Traceback" not in proc.stderr
-    for name in ("timeseries.csv", "summary.json", "scenario.toml", "run.rrd"):
+    for name in ("timeseries.parquet", "timeseries.csv", "summary.json", "scenario.toml", "run.rrd"):
         assert (out / name).is_file(), name
-    cols = read_csv(out / "timeseries.csv")
+    cols = read_timeseries(out)  # the Parquet
+    # --csv: the same columns, in order, the same numbers to the CSV's 9 significant digits
+    text = read_csv(out / "timeseries.csv")
+    assert list(text) == list(cols)
+    for c in cols:
+        np.testing.assert_allclose(text[c], cols[c], rtol=1e-8, atol=1e-300, err_msg=c)
     # one row per control period, t = 0 included: 3 s at 1 ms
     assert len(cols["t_s"]) == 3001
     np.testing.assert_allclose(np.diff(cols["t_s"]), 1e-3, atol=1e-9)
@@ -133,7 +138,8 @@ def test_literal_paper_mode_at_the_papers_sample_time_reports_its_breach(tmp_pat
     summary = json.loads((out / "summary.json").read_text())
     assert summary["first_breach"] is not None and summary["first_breach"]["t_s"] < 1.0
     assert not summary["ok"]
-    cols = read_csv(out / "timeseries.csv")
+    assert not (out / "timeseries.csv").exists()  # CSV only on request
+    cols = read_timeseries(out)
     assert len(cols["t_s"]) == 501  # the truth is logged every 10 ms whatever the control period
     assert np.max(np.diff(cols["t_s"])) <= 0.010 + 1e-9
     for name, v in cols.items():

@@ -427,7 +427,7 @@ def test_a_two_worker_cluster_gives_the_rows_of_the_runs_done_one_by_one(cluster
     assert status == 0 and diff == [] and same_code
     assert _comparable(row) == _comparable(rows[3])
     target = out / "replay-3"
-    for name in ("timeseries.csv", "summary.json", "scenario.toml", "run.rrd", "fig5_force.png"):
+    for name in ("timeseries.parquet", "summary.json", "scenario.toml", "run.rrd", "fig5_force.png"):
         assert (target / name).is_file(), name
     s = json.loads((target / "summary.json").read_text())
     assert s["ok"] == rows[3]["ok"] and s["rms_error"]["f"] == rows[3]["rms_f"]

@@ -7,13 +7,13 @@ docs/scenario.md)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 
 import pytest
 
 from uvms.cli import main
+from uvms.report import read_timeseries
 from uvms.runner import sensing_summary
 from uvms.scenario import load_scenario, with_overrides
 from uvms.sim.sensing import SensorsConfig, white_std
@@ -46,9 +46,9 @@ def test_paper_sim_on_the_tank_sensors_survives_its_first_samples(tmp_path):
                  "--set", "seed=9", "--set", "duration_s=0.1", "--no-recording", "--out", str(out)])
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0 and summary["ok"] is True and summary["first_breach"] is None
-    rows = list(csv.DictReader((out / "timeseries.csv").open()))
+    cols = read_timeseries(out)
     # the first measurement that seeds the law is within 3 sigma of a 125 Hz sample (+ the bias)
     fo = SensorsConfig(preset="tank-2017").force
-    err = abs(float(rows[0]["f_meas_N"]) - float(rows[0]["f_N"]))
+    err = abs(float(cols["f_meas_N"][0]) - float(cols["f_N"][0]))
     assert err <= abs(fo.bias_N) + 3.0 * white_std(fo.noise_density_N, fo.rate_hz)
-    assert all(r["breach"] in ("0", "0.0") for r in rows)
+    assert not cols["breach"].any()
