@@ -12,9 +12,11 @@ entry (server.audit: who, what, accepted or refused and why) as a text log. A si
 ``<name>.json`` says the scenario, the start, the duration, the sample count and whether the run
 is still being written.
 
-A run starts with the first controller sample and ends when the plant is lost, when no sample
-has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes back
-(a new plant), or at close. A long run is written in parts of ``part_s`` of source time (600 s):
+A run starts with the first controller sample and ends when the plant is lost and no sample has
+come for ``lost_grace_s`` after (10 s: a plant whose liveliness flaps on a loaded machine, or a
+link that stalls, comes back into the same run, its loss and return events in ``events``), when no
+sample has come for ``idle_end_s`` (60 s: a pause does not split a run), when the source time goes
+back (a new plant), or at close. A long run is written in parts of ``part_s`` of source time (600 s):
 ``<name>.rrd``, then ``<name>-part2.rrd``, ... with one Rerun recording id, so that the viewer
 given them together (``rerun <name>*.rrd``) shows one recording. The Rerun SDK's recording stream
 holds memory for every chunk it has sent until it is closed (measured: 88 MB over 600 s of the
@@ -300,7 +302,7 @@ class LiveRecorder:
     """Records the console's live runs into ``directory`` (see the module docstring)."""
 
     def __init__(self, console, directory: Path, *, flush_s: float = 1.0, snapshot_hz: float = 10.0,
-                 idle_end_s: float = 60.0, part_s: float = 600.0):
+                 idle_end_s: float = 60.0, part_s: float = 600.0, lost_grace_s: float = 10.0):
         self.console = console
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -308,6 +310,7 @@ class LiveRecorder:
         self.snapshot_hz = snapshot_hz
         self.idle_end_s = idle_end_s
         self.part_s = part_s
+        self.lost_grace_s = lost_grace_s
         self.run: _Run | None = None
         self.runs = 0
         self._lock = threading.Lock()
@@ -315,7 +318,7 @@ class LiveRecorder:
         self._texts: collections.deque = collections.deque(maxlen=5000)
         self._snaps: list[tuple] = []
         self._last_sample_wall = 0.0
-        self._plant_lost = False
+        self._plant_lost_wall: float | None = None  # when the plant's liveliness was lost (monotonic)
         self._stop = threading.Event()
         console.add_sample_sink(self._on_sample)
         console.add_listener(self._on_item)
@@ -346,9 +349,10 @@ class LiveRecorder:
             level = {"alarm": "ERROR", "warning": "WARN"}.get(item.get("severity"), "INFO")
             if item.get("kind") == "breach":
                 level = "ERROR"
-            if item.get("kind") == "liveliness" and "plant lost" in item.get("text", ""):
-                self._plant_lost = True
         with self._lock:
+            if kind != "audit" and kind != "command" and item.get("kind") == "liveliness" \
+                    and "plant lost" in item.get("text", "") and self._plant_lost_wall is None:
+                self._plant_lost_wall = time.monotonic()
             self._texts.append((t, text, level, entity))
 
     # -- the loop ------------------------------------------------------------------------------------
@@ -385,17 +389,24 @@ class LiveRecorder:
             self._samples.clear()
             texts = list(self._texts)
             self._texts.clear()
-            idle = time.monotonic() - self._last_sample_wall if self._last_sample_wall else None
+            now = time.monotonic()
+            idle = now - self._last_sample_wall if self._last_sample_wall else None
+            lost = self._plant_lost_wall
+            if lost is not None and self._last_sample_wall > lost:
+                lost = self._plant_lost_wall = None  # samples again after the loss: the same run goes on
         snaps, self._snaps = self._snaps, []
         if self.run is not None and samples and samples[0].t_s < self.run.t_last - 1.0:
             self._end()  # the source time went back: a new plant, a new run
         if self.run is None and samples:
             self.run = _Run(self, samples[0].t_s)
             self.runs += 1
-            self._plant_lost = False
+            with self._lock:
+                self._plant_lost_wall = None
         if self.run is not None:
             self.run.send(samples, snaps, texts)
-            if self._plant_lost or (idle is not None and idle > self.idle_end_s):
+            if (lost is not None and now - lost >= self.lost_grace_s) or (idle is not None and idle > self.idle_end_s):
+                with self._lock:
+                    self._plant_lost_wall = None
                 self._end()
             elif self.run.t_last - self.run.t0 >= self.part_s:
                 self._next_part()

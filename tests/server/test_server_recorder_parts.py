@@ -80,3 +80,42 @@ def test_a_long_run_is_written_in_closed_parts_of_one_recording(tmp_path):
                              for t in t_all], dtype=np.int64))
     assert len(t_ns) == 5000 and np.all(np.diff(t_ns) > 0)
     np.testing.assert_allclose(t_ns[[0, -1]] * 1e-9, [0.0, 4.999], atol=1e-9)
+
+
+def _lost(console, text="plant lost", t=0.0):
+    for f in console.listeners:
+        f("event", {"t_s": t, "kind": "liveliness", "severity": "alarm" if "lost" in text else "info",
+                    "source": "server", "text": text})
+
+
+def test_a_plant_lost_and_back_within_the_grace_stays_one_run_with_its_events(tmp_path):
+    """On a loaded machine the plant's liveliness flaps (the soak's recording split every few
+    seconds): a loss the samples outlive is an event in the same run, not a new recording."""
+    import rerun as rr
+
+    console = _Console()
+    rec = LiveRecorder(console, tmp_path, flush_s=1e9, lost_grace_s=3600.0)  # flushed by the test alone
+    try:
+        feed = lambda k0: [console.sinks[0](_sample(console.desc, k * 1e-3)) for k in range(k0, k0 + 1000)]  # noqa: E731
+        feed(0)
+        rec.flush()
+        _lost(console, t=0.999)
+        rec.flush()  # no sample since: within the grace the run goes on
+        assert rec.run is not None and rec.runs == 1
+        feed(1000)  # the plant is back, its time going on
+        _lost(console, "plant appeared", t=1.0)
+        rec.flush()
+        assert rec.run is not None and rec.runs == 1
+        rec.lost_grace_s = 0.0  # lost again, and no sample comes within the grace: the run ends
+        _lost(console, t=1.999)
+        rec.flush()
+        assert rec.run is None
+    finally:
+        rec.close()
+    items = list_recordings(tmp_path)
+    assert len(items) == 1 and not items[0]["active"] and items[0]["samples"] == 2000, items
+    texts = []
+    for ch in rr.chunk.RrdReader(tmp_path / items[0]["name"]).stream():
+        if ch.entity_path == "/events":
+            texts += [x[0] for x in ch.to_record_batch().column("TextLog:text").to_pylist()]
+    assert sum("plant lost" in t for t in texts) == 2 and sum("plant appeared" in t for t in texts) == 1, texts
