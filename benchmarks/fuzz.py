@@ -487,6 +487,8 @@ def _templates(scenario, robot: str) -> dict[str, Any]:
         "faults": FaultsRequest(robot=robot, t_s=0.0, op="inject",
                                 fault={"kind": "thruster-efficiency", "thruster": setup.model.params.thrusters.names[0],
                                        "efficiency": 0.5, "duration_s": 0.5}),
+        "process_faults": FaultsRequest(robot=robot, t_s=0.0, op="inject",
+                                        fault={"kind": "controller-restart", "duration_s": 2.0}),
         "params_keys": sorted(flatten(scenario.controller_settings())),
     }
 
@@ -840,8 +842,52 @@ def _fuzz_rig(n: int, seed: int, templates: dict) -> dict[str, Any]:
     return out
 
 
+def _fuzz_supervisor(n: int, seed: int, templates: dict) -> dict[str, Any]:
+    """``uvms up``'s supervisor (uvms/nodes.py ``up``): its telemetry, truth and events subscribers
+    (the status line and the event lines it prints) and its ``process_faults`` queryable
+    (``RestartDesk``, the live controller restart). After each payload the desk is served as the
+    loop serves it: a restart asked for is taken and the controller counted back at once."""
+    import io
+
+    from uvms.nodes import RestartDesk, print_event, status_line
+
+    robot = "uvms"
+    last: dict[str, Any] = {"tel": None, "truth": None}
+    desk = RestartDesk(robot, lambda: last["truth"].t_s if last["truth"] is not None else 0.0)
+    sink = io.StringIO()
+    out: dict[str, Any] = {"process": "supervisor", "subscribers": [], "restarts_accepted": 0}
+    gen = Hostile(templates, seed=seed, robot=robot)
+
+    def on_telemetry(m: Telemetry) -> None:
+        last["tel"] = m
+        sink.write(status_line(m, last["truth"]))
+
+    def on_truth(m: Truth) -> None:
+        last["truth"] = m
+        if last["tel"] is not None:
+            sink.write(status_line(last["tel"], m))
+
+    def on_process_faults(req: FaultsRequest) -> None:
+        encode(desk.on_query(req))  # the queryable's reply must encode
+        if desk.take() is not None:
+            out["restarts_accepted"] += 1
+            with desk.lock:
+                desk.down = False
+
+    for topic, handler in (("telemetry", on_telemetry), ("truth", on_truth),
+                           ("events", lambda m: print_event(m, sink)), ("process_faults", on_process_faults)):
+        count = SubscriberCount("supervisor", topic)
+        for kind, data in gen.payloads(topic, n):
+            deliver(data, topic, robot, handler, count, kind)
+            sink.seek(0)
+            sink.truncate()
+        out["subscribers"].append(count.as_dict())
+    return out
+
+
 def fuzz_in_process(n: int = 10_000, seed: int = 0, scenario_name: str = "tank",
-                    processes: tuple[str, ...] = ("plant", "controller", "console", "rig")) -> dict[str, Any]:
+                    processes: tuple[str, ...] = ("plant", "controller", "console", "rig", "supervisor")
+                    ) -> dict[str, Any]:
     """Level (a): ``n`` payloads to every subscriber of every process, in process (module
     docstring); the counts per subscriber, the efforts checked, and ``crashes``: handler and loop
     exceptions, which must be 0."""
@@ -856,7 +902,8 @@ def fuzz_in_process(n: int = 10_000, seed: int = 0, scenario_name: str = "tank",
     runs = {"plant": lambda: _fuzz_plant(scenario, n, seed, templates),
             "controller": lambda: _fuzz_controller(scenario, n, seed + 1, templates),
             "console": lambda: _fuzz_console(scenario, n, seed + 2, templates),
-            "rig": lambda: _fuzz_rig(n, seed + 3, templates)}
+            "rig": lambda: _fuzz_rig(n, seed + 3, templates),
+            "supervisor": lambda: _fuzz_supervisor(n, seed + 4, templates)}
     with warnings.catch_warnings():  # numpy's overflow warnings of the hostile values: counted below instead
         warnings.simplefilter("ignore", RuntimeWarning)
         for name in processes:

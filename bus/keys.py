@@ -62,8 +62,8 @@ __all__ = [
 PREFIX = "uvms/@v1"
 
 #: The topics under ``uvms/@v1/<robot>/``.
-TOPICS = ("state", "command", "telemetry", "truth", "reference", "active_reference", "params", "faults", "ops",
-          "pilot", "events")
+TOPICS = ("state", "command", "telemetry", "truth", "reference", "active_reference", "params", "faults",
+          "process_faults", "ops", "pilot", "events")
 
 #: The roles that declare liveliness tokens ``uvms/@v1/<robot>/alive/<role>``.
 ROLES = ("plant", "rig", "controller", "server")
@@ -78,13 +78,15 @@ TOPIC_TYPES: dict[str, type] = {
     "active_reference": Reference,
     "params": ParamsRequest,
     "faults": FaultsRequest,
+    # the supervisor's (``uvms up``, uvms/nodes.py): a live controller restart, same contract
+    "process_faults": FaultsRequest,
     "ops": Ops,
     "pilot": Pilot,
     "events": Event,
 }
 
 #: The reply type of each queryable topic.
-REPLY_TYPES: dict[str, type] = {"params": ParamsReply, "faults": FaultsReply}
+REPLY_TYPES: dict[str, type] = {"params": ParamsReply, "faults": FaultsReply, "process_faults": FaultsReply}
 
 
 class BadKey(ValueError):

@@ -605,7 +605,9 @@ FaultValue = Union[int, Finite, list[Finite], ShortText]
 class FaultsRequest(_Message, tag="faults-request", kw_only=True):
     """A query to the simulated plant's ``faults`` queryable: inject a fault now, clear the faults
     injected live (each ends now), or list them. The plant checks the table by the rules of a
-    scenario's ``[[faults]]`` table (sim/faults.py) and against its own thrusters and joints."""
+    scenario's ``[[faults]]`` table (sim/faults.py) and against its own thrusters and joints. On
+    ``process_faults`` the same request goes to ``uvms up``'s supervisor, which takes the process
+    fault ``controller-restart`` only (uvms/nodes.py)."""
 
     #: "inject" (``fault`` names its kind and keys) | "clear" | "list" (``fault`` empty).
     op: Literal[FAULT_OPS]

@@ -61,13 +61,14 @@ from uvms.bus.messages import (
     Telemetry,
     Truth,
 )
+from uvms.bus.codec import BadMessage
 from uvms.bus.session import BusConfig, BusNode
 
 from .alarms import AlarmBoard, Change
 from .description import ConsoleDescription
 from .link import CONSOLE_LINK, ConsoleLink, LinkFaultError, console_link_fault
 
-__all__ = ["ConsoleBus", "CHANNELS", "NEAR_BREACH", "JOIN_SAMPLES", "JOIN_WAIT_S", "JOIN_PENDING", "SampleRing"]
+__all__ = ["ConsoleBus", "NoSupervisor", "NO_SUPERVISOR", "CHANNELS", "NEAR_BREACH", "JOIN_SAMPLES", "JOIN_WAIT_S", "JOIN_PENDING", "SampleRing"]
 
 log = logging.getLogger("uvms.server")
 
@@ -89,6 +90,15 @@ JOIN_SAMPLES = 512
 JOIN_WAIT_S = 0.1
 #: and at most this many Telemetry wait at once (then the oldest goes with the latest Truth)
 JOIN_PENDING = 64
+
+
+#: the answer when a controller restart is asked for and no supervisor answers
+NO_SUPERVISOR = ("no supervisor answers: a live controller restart needs the processes started by `uvms up`; "
+                 "here, stop the controller process and start it again yourself")
+
+
+class NoSupervisor(TimeoutError):
+    """Nothing answered the ``process_faults`` query (no ``uvms up``); its text is for the page."""
 
 
 class SampleRing:
@@ -685,6 +695,15 @@ class ConsoleBus:
             self._command_event(f"fault inject {fault}: {'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
                                 by, fault=fault, accepted=reply.accepted)
             return reply
+        if op == "inject" and fault.get("kind") == "controller-restart":  # a process fault: the supervisor's
+            req = FaultsRequest(robot=self.robot, t_s=self.sim_time(), op=op, fault=fault, by=by)
+            try:
+                reply = self.link.query(lambda: self.node.query("process_faults", req, timeout_s=timeout_s))
+            except TimeoutError as e:
+                raise (e if "console's link" in str(e) else NoSupervisor(NO_SUPERVISOR)) from None
+            self._command_event(f"fault inject {fault}: {'accepted' if reply.accepted else 'refused: ' + '; '.join(reply.reasons)}",
+                                by, fault=fault, accepted=reply.accepted)
+            return reply
         ended = self.link.clear(now) if op == "clear" else []
         for f in ended:
             self._add_event({"t_s": self.sim_time(), "kind": "fault", "severity": "warning", "source": "server",
@@ -706,7 +725,18 @@ class ConsoleBus:
                         fld["doc"] += (' Or "console": the console\'s own link to the robot, both ways, timed '
                                        "by the console's clock (server/link.py).")
             form = json.dumps(spec)
-        reply = msgspec.structs.replace(reply, live=list(reply.live) + self.link.live_lines(self.link.clock()),
+        sup_live: list[str] = []
+        if op == "list":  # `uvms up`'s supervisor, when there is one: the live controller restart
+            try:
+                sup = self.link.query(lambda: self.node.query(
+                    "process_faults", msgspec.structs.replace(req, t_s=self.sim_time()), timeout_s=min(timeout_s, 1.0)))
+            except (TimeoutError, BadMessage):
+                sup = None  # no supervisor (the processes were started one by one): no restart in the form
+            if sup is not None:
+                sup_live = list(sup.live)
+                if form and sup.form:
+                    form = json.dumps({**json.loads(form), **json.loads(sup.form)})
+        reply = msgspec.structs.replace(reply, live=list(reply.live) + sup_live + self.link.live_lines(self.link.clock()),
                                         form=form)
         if op != "list":
             what = f"fault {op}" + (f" {fault}" if op == "inject" else "")

@@ -476,8 +476,8 @@ def live_fault(table: dict, t_now_s: float, thruster_names: tuple[str, ...], n_j
                               "duration_s (0 = until cleared) instead"])
     if table.get("kind") == "controller-restart":
         raise LiveFaultError(["fault.kind: \"controller-restart\" is a process fault, not the plant's: "
-                              "put it in the scenario's [[faults]] (uvms up then kills and restarts the controller), or stop the "
-                              "controller process and start it again yourself"])
+                              "the console sends it to the supervisor of `uvms up` (its process_faults queryable); "
+                              "without one, stop the controller process and start it again yourself"])
     try:
         f = _LiveTable.model_validate({"fault": {**table, "start_s": max(float(t_now_s), 0.0)}}).fault
     except ValidationError as exc:
@@ -487,6 +487,25 @@ def live_fault(table: dict, t_now_s: float, thruster_names: tuple[str, ...], n_j
     except ValueError as exc:
         raise LiveFaultError([str(exc).replace("faults[0].", "fault.")]) from None
     return f, plan
+
+
+def live_restart(table: dict) -> ControllerRestartFault:
+    """A controller restart asked for live (``uvms up``'s ``process_faults`` queryable, uvms/nodes.py):
+    ``{"kind": "controller-restart", "duration_s": D}``, starting now, checked by the rules of a
+    scenario's ``[[faults]]`` table (D > 0: how long the process is down). Raises
+    :class:`LiveFaultError` naming each key and rule broken."""
+    if not isinstance(table, dict):
+        raise LiveFaultError([f"fault: expected a table, got {type(table).__name__}"])
+    if "start_s" in table:
+        raise LiveFaultError(["fault.start_s: a live fault starts now; give duration_s (how long the controller is "
+                              "down, s) instead"])
+    if table.get("kind") != "controller-restart":
+        raise LiveFaultError([f"fault.kind: the supervisor of `uvms up` takes \"controller-restart\" only, got "
+                              f"{table.get('kind')!r}: the plant takes the others (its faults queryable)"])
+    try:
+        return _LiveTable.model_validate({"fault": {**table, "start_s": 0.0}}).fault
+    except ValidationError as exc:
+        raise LiveFaultError(error_lines(exc, _LiveTable)) from None
 
 
 def merge_plans(a: FaultPlan, b: FaultPlan) -> FaultPlan:
@@ -504,12 +523,14 @@ def end_plan(plan: FaultPlan, t_s: float) -> FaultPlan:
     return FaultPlan(cut(plan.thrusters), cut(plan.joints), cut(plan.sensors), cut(plan.links), cut(plan.restarts))
 
 
-def fault_form(thruster_names: tuple[str, ...], n_joints: int = N_JOINTS) -> dict:
-    """What a form needs to build a live fault for this plant, from the settings' own fields:
-    kind -> {"doc", "fields": [{"name", "type", "default", "doc", "choices"?}]}, in table order."""
+def fault_form(thruster_names: tuple[str, ...], n_joints: int = N_JOINTS,
+               kinds: tuple[str, ...] = LIVE_KINDS) -> dict:
+    """What a form needs to build a live fault of ``kinds`` (default: the plant's) for this plant,
+    from the settings' own fields: kind -> {"doc", "fields": [{"name", "type", "default", "doc",
+    "choices"?}]}, in table order."""
     form: dict = {}
     for cls, kind in zip(_CLASSES, FAULT_KINDS):
-        if kind not in LIVE_KINDS:
+        if kind not in kinds:
             continue
         fields = []
         for name, fi in cls.model_fields.items():
@@ -530,8 +551,14 @@ def fault_form(thruster_names: tuple[str, ...], n_joints: int = N_JOINTS) -> dic
                 item["type"] = "number"
             if not fi.is_required():
                 item["default"] = fi.default
+            if kind == "controller-restart" and name == "duration_s":  # no "until cleared" for a process
+                item.update(doc="How long the controller process is down, s; > 0.", default=2.0)
             fields.append(item)
-        form[kind] = {"doc": (cls.__doc__ or "").strip().replace("``", ""), "fields": fields}
+        doc = (cls.__doc__ or "").strip().replace("``", "")
+        if kind == "controller-restart":  # live: now, not at start_s
+            doc = ("uvms up kills the controller process now (SIGKILL: a crash) and starts it again duration_s "
+                   "later, disarmed; meanwhile the plant's watchdog keeps the robot safe.")
+        form[kind] = {"doc": doc, "fields": fields}
     return form
 
 

@@ -304,6 +304,14 @@ def print_event(e, stream) -> None:
         print(f"  [event] {e.source}: {e.text}", file=stream, flush=True)
 
 
+def status_line(tel, tr) -> str:
+    """One status line of ``uvms up`` from the last Telemetry and Truth (``tr`` may be None)."""
+    f = f"f = {tr.f_true_N:.3f} N" if tr is not None else ""
+    return (f"  t = {tel.t_s:7.2f} s  {tel.controller_state:<11} {f}  "
+            f"e_y = {tel.e[1] * 1e3:+.1f} mm  e_z = {tel.e[2] * 1e3:+.1f} mm  "
+            f"loop {tel.loop_rate_hz:.0f} Hz")
+
+
 def supervised_child() -> None:
     """What `uvms up` starts runs in its own process group, so that a terminal's Ctrl-C (sent to
     the whole foreground group, once per press) reaches `uvms up` alone, which stops each process
@@ -344,6 +352,61 @@ def stop_processes(procs, timeout_s: float = 10.0) -> None:
             p.wait()
 
 
+class RestartDesk:
+    """The supervisor's live controller restarts (``uvms up``'s ``process_faults`` queryable, the
+    console's Faults card): a request is checked by the scenario's rules (sim/faults.py
+    ``live_restart``) and waits here for ``up``'s loop, which kills the controller and starts it
+    again. One at a time; the answer's ``live`` lists what was asked, oldest first."""
+
+    #: at most this many live restarts per run (as the plant's MAX_LIVE_FAULTS)
+    MAX = 64
+
+    def __init__(self, robot: str, clock) -> None:
+        self.robot, self.clock = robot, clock
+        self.lock = threading.Lock()
+        self.pending: tuple[float, str] | None = None  # (down_s, by), for the loop to take
+        self.down = False  # set by the loop while the controller is down
+        self.lines: list[str] = []
+
+    def take(self) -> tuple[float, str] | None:
+        """(the loop) The restart asked for, if any: the desk counts the controller down from now."""
+        with self.lock:
+            asked, self.pending = self.pending, None
+            self.down = self.down or asked is not None
+            return asked
+
+    def on_query(self, req):
+        """(Zenoh's thread: no blocking) inject: ask for a restart; list: the form and the lines;
+        clear: nothing to end (a restart is over when the controller is back)."""
+        from uvms.bus.messages import FaultsReply
+        from uvms.sim.faults import LiveFaultError, fault_form, live_restart
+
+        t = self.clock()
+        reasons: list[str] = []
+        if req.op == "inject":
+            try:
+                f = live_restart(dict(req.fault))
+            except LiveFaultError as e:
+                reasons.extend(e.reasons)
+            else:
+                with self.lock:
+                    if self.pending is not None or self.down:
+                        reasons.append("fault: the controller is being restarted already; wait until it is back "
+                                       "(its event says so)")
+                    elif len(self.lines) >= self.MAX:
+                        reasons.append(f"fault: {self.MAX} controller restarts asked for in this run already")
+                    else:
+                        by = req.by or "?"
+                        self.pending = (f.duration_s, by)
+                        self.lines.append(f"controller-restart asked by {by} at t = {t:.3f} s: "
+                                          f"down {f.duration_s:g} s, then started again disarmed")
+        with self.lock:
+            lines = list(self.lines)
+        form = json.dumps(fault_form((), kinds=("controller-restart",))) if req.op == "list" else ""
+        return FaultsReply(robot=self.robot, t_s=t, accepted=not reasons, reasons=reasons, live=lines,
+                           t_plant_s=t, form=form)
+
+
 def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, duration: float | None,
        status_every_s: float = 1.0, stream=sys.stdout, users_file: str | None = None,
        realtime: bool = True, demo: bool = False, console_start_s: float = 120.0,
@@ -382,9 +445,19 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
     watcher = BusNode(bus)
     last = {"tel": None, "truth": None}
     events: list = []
-    watcher.subscribe("telemetry", lambda m: last.__setitem__("tel", m))
+    tel_wall = [time.monotonic()]  # when the last Telemetry came (a silent controller is said)
+
+    def on_telemetry(m) -> None:
+        last["tel"] = m
+        tel_wall[0] = time.monotonic()
+
+    watcher.subscribe("telemetry", on_telemetry)
     watcher.subscribe("truth", lambda m: last.__setitem__("truth", m))
     watcher.subscribe("events", lambda m: events.append(m))
+    desk = RestartDesk(bus.robot, lambda: last["truth"].t_s if last["truth"] is not None else 0.0)
+    watcher.queryable("process_faults", desk.on_query)
+    ctrl_back = threading.Event()  # a controller's token appeared (a restarted one is back)
+    watcher.watch_alive("controller", lambda _r, alive: ctrl_back.set() if alive else None)
     watcher.declare_alive("server")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     procs = []
@@ -393,6 +466,19 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
     pilot = None
     demo_made = False
     say = lambda text: print(f"uvms up: {text}", file=stream, flush=True)  # noqa: E731
+    pub_events = watcher.publisher("events")
+
+    def tell(text: str) -> None:
+        """Said here and as a bus event (the console's Events, the recording)."""
+        say(text)
+        try:
+            from uvms.bus.messages import Event
+
+            t = last["truth"].t_s if last["truth"] is not None else 0.0
+            pub_events.put(Event(robot=bus.robot, t_s=t, seq=pub_events.next_seq(), kind="fault",
+                                 severity="warning", text=text, source="supervisor"))
+        except Exception as e:  # an event must never stop the supervisor
+            say(f"(the event was not sent: {e})")
     try:
         procs.append(subprocess.Popen(cmd + ["controller", *common, *busargs], env=env,
                                       preexec_fn=supervised_child))
@@ -437,30 +523,51 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         t_last = 0.0
         ctrl_cmd = cmd + ["controller", *common, *busargs]
         down_until = None  # wall time at which a killed controller starts again
+        starting = False  # started again, not yet on the bus
         while not stopping.is_set() and plant.poll() is None:
             time.sleep(0.05)
             if demo and pilot is None and "url" in seen:  # a console that listened late
                 pilot, demo_made = start_demo()
             t_plant = last["truth"].t_s if last["truth"] is not None else 0.0
-            if restarts and down_until is None and t_plant >= restarts[0][0]:
-                t_kill, down_s = restarts.pop(0)
+            asked = desk.take() if down_until is None else None  # a live restart (the console)
+            if asked is None and restarts and down_until is None and t_plant >= restarts[0][0]:
+                asked = (restarts.pop(0)[1], "the scenario")
+            if asked is not None:
+                down_s, by = asked
+                with desk.lock:
+                    desk.down = True
                 procs[0].kill()  # a crash, not a clean stop: the plant's watchdog must take over
                 procs[0].wait()
                 down_until = time.monotonic() + down_s
-                say(f"fault controller-restart: controller killed at t = {t_plant:.3f} s; it starts again in {down_s:g} s")
+                tell(f"fault controller-restart ({by}): controller killed at t = {t_plant:.3f} s; "
+                     f"it starts again in {down_s:g} s")
             if down_until is not None and time.monotonic() >= down_until:
+                ctrl_back.clear()
                 procs[0] = subprocess.Popen(ctrl_cmd, env=env, preexec_fn=supervised_child)
-                down_until = None
-                say("fault controller-restart: controller started again (disarmed: a pilot arms it)")
+                down_until, starting = None, True
+                say("fault controller-restart: the controller process is started again")
+            if starting and procs[0].poll() is not None:  # it died before it was back
+                starting = False
+                with desk.lock:
+                    desk.down = False
+                tell(f"fault controller-restart: the restarted controller exited (code {procs[0].returncode}) "
+                     "before it was on the bus: see its messages above; restart it again or stop uvms up")
+            if starting and ctrl_back.is_set():  # its token: a new controller on the bus
+                starting = False
+                with desk.lock:
+                    desk.down = False
+                tell("fault controller-restart: the controller is back on the bus, disarmed: "
+                     "a pilot resets and arms it")
             while events:
-                print_event(events.pop(0), stream)
+                e = events.pop(0)
+                if e.source != "supervisor":  # our own, said already
+                    print_event(e, stream)
             if time.monotonic() - t_last >= status_every_s and last["tel"] is not None:
                 t_last = time.monotonic()
-                tel, tr = last["tel"], last["truth"]
-                f = f"f = {tr.f_true_N:.3f} N" if tr is not None else ""
-                print(f"  t = {tel.t_s:7.2f} s  {tel.controller_state:<11} {f}  "
-                      f"e_y = {tel.e[1] * 1e3:+.1f} mm  e_z = {tel.e[2] * 1e3:+.1f} mm  "
-                      f"loop {tel.loop_rate_hz:.0f} Hz", file=stream, flush=True)
+                age = time.monotonic() - tel_wall[0]
+                print(status_line(last["tel"], last["truth"]) + (
+                    f"  (the controller's last telemetry, {age:.0f} s old: it is silent)" if age > 2.0 else ""),
+                      file=stream, flush=True)
     finally:
         if pilot is not None:
             pilot.stop()

@@ -2,7 +2,9 @@
 ``faults`` queryable has injected, and operators' and admins' requests to inject one now or clear
 them. The plant checks each table by the rules of a scenario's ``[[faults]]`` table
 (sim/faults.py ``live_fault``); its reasons come back as a 422, each naming the key and the rule.
-Every request is audited, accepted or refused. The pilot lease is not needed: the one who
+A controller restart (a process fault) goes to
+the supervisor of ``uvms up`` (its ``process_faults`` queryable, uvms/nodes.py), which kills the
+controller and starts it again. Every request is audited, accepted or refused. The pilot lease is not needed: the one who
 injects faults (an instructor, a test engineer) is often not the one who flies."""
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pydantic import BaseModel, Field
 
 from uvms.bus.codec import BadMessage
 
+from ..node import NoSupervisor
 from .deps import Command, Commander, CtxDep
 
 __all__ = ["router", "FaultBody", "FaultsAnswer"]
@@ -63,7 +66,7 @@ def _ask(ctx, cmd: Commander, what: str, op: str, fault: dict | None):
     try:
         reply = ctx.console.faults(op, fault, by=c.name)
     except TimeoutError as e:
-        why = str(e) if "console's link" in str(e) else NO_SIMULATOR
+        why = str(e) if "console's link" in str(e) or isinstance(e, NoSupervisor) else NO_SIMULATOR
         sec.record(c, what, "refused", why, after=fault)
         raise HTTPException(503, why) from None
     except (ValueError, BadMessage) as e:  # the bus contract refused the table itself (a bad key)

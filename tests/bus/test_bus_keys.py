@@ -11,7 +11,7 @@ def test_topic_keys():
     assert K.key("uvms", "state") == "uvms/@v1/uvms/state"
     assert [K.key("rov-1", t) for t in K.TOPICS] == [f"uvms/@v1/rov-1/{t}" for t in
                                                        ("state", "command", "telemetry", "truth", "reference", "active_reference",
-                                                        "params", "faults", "ops", "pilot", "events")]
+                                                        "params", "faults", "process_faults", "ops", "pilot", "events")]
     assert K.alive_key("rov-1", "controller") == "uvms/@v1/rov-1/alive/controller"
     assert K.ROLES == ("plant", "rig", "controller", "server")
     for t in K.TOPICS:

@@ -41,9 +41,10 @@ def test_key_expressions_parse_or_raise_badkey_only():
 def test_every_subscriber_of_every_process_in_process():
     r = fuzz_in_process(N_IN_PROCESS, seed=7)
     # plant: command, ops, active_reference, faults; controller: state, ops, pilot, reference, params;
-    # console: telemetry, truth, state, command, events; rig: command and its 6 raw inputs
-    assert r["subscribers"] == 4 + 5 + 5 + 7
-    for p in ("plant", "controller", "console", "rig"):
+    # console: telemetry, truth, state, command, events; rig: command and its 6 raw inputs;
+    # uvms up's supervisor: telemetry, truth, events and the process_faults queryable
+    assert r["subscribers"] == 4 + 5 + 5 + 7 + 4
+    for p in ("plant", "controller", "console", "rig", "supervisor"):
         for s in r[p]["subscribers"]:
             assert s["messages"] == N_IN_PROCESS, s
             assert s["handler_errors"] == 0, s
@@ -55,6 +56,7 @@ def test_every_subscriber_of_every_process_in_process():
     assert plant["nonfinite_states"] == 0 and plant["thrust_over_limit"] == 0
     assert plant["steps"] == 4 * N_IN_PROCESS  # the plant stepped after every payload
     assert plant["faults_accepted"] > 0  # hostile-but-legal faults were injected, and the loop ran on
+    assert r["supervisor"]["restarts_accepted"] > 0  # and legal controller restarts asked for
     assert ctrl["step_failures"] == 0
     e = ctrl["efforts"]
     assert e["efforts"] == ctrl["commands_published"] >= 5 * N_IN_PROCESS  # one plausible State after each

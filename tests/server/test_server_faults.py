@@ -39,7 +39,7 @@ def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system)
     assert r.status_code == 200, r.text
     form = r.json()["form"]
     assert "thruster-lost" in form and "sensor-bias" in form and "link-loss" in form
-    assert "controller-restart" not in form  # a process fault: uvms up's, not the plant's
+    assert "controller-restart" not in form  # a process fault: uvms up's supervisor's, and none runs here
     thr = next(f for f in form["thruster-lost"]["fields"] if f["name"] == "thruster")
     assert thr["choices"] == TANK_THRUSTERS  # this robot's names, not another preset's
     offset = next(f for f in form["sensor-bias"]["fields"] if f["name"] == "offset")
@@ -56,7 +56,6 @@ def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system)
                         ({"kind": "sensor-bias", "source": "force", "offset": [0.1, 0.2]},
                          "fault.offset: expected an array of 1 number for source 'force'"),
                         ({"kind": "link-delay", "delay_s": 0.1, "start_s": 3.0}, "fault.start_s: a live fault starts now"),
-                        ({"kind": "controller-restart", "duration_s": 1.0}, "a process fault"),
                         ({"kind": "thruster-efficiency", "thruster": "lateral", "efficiency": 1.5},
                          "fault.efficiency"),
                         ({"thruster": "lateral"}, "fault.kind: required")):
@@ -64,6 +63,10 @@ def test_the_form_is_the_plants_own_and_only_operators_and_admins_inject(system)
         assert r.status_code == 422, (table, r.text)
         detail = r.json()["detail"]
         assert detail["accepted"] is False and any(says in x for x in detail["reasons"]), (table, detail)
+    # a controller restart is a process fault: here no `uvms up` supervises the processes
+    r = op.command("POST", "/api/faults/inject", {"fault": {"kind": "controller-restart", "duration_s": 1.0}})
+    assert r.status_code == 503 and "no supervisor answers" in r.json()["detail"], r.text
+    assert "start it again yourself" in r.json()["detail"]
     assert answered(op, "GET", "/api/faults").json()["live"] == []  # nothing injected by any of them
     audit = system.audit()
     assert any(a["what"] == "POST /api/faults/inject" and a["who"] == "viewer" and a["outcome"] == "refused"

@@ -93,7 +93,10 @@ async function inject() {
   const res = await api("POST", "/api/faults/inject", { fault: t });
   const d = res.ok ? res.data : (res.data && res.data.detail) || {};
   if (d.live) showLive(d.live);
-  if (res.ok) result("faults-result", "ok", `${t.kind} injected at t = ${Number(d.t_plant_s).toFixed(3)} s: watch the events and the plots`);
+  if (res.ok && t.kind === "controller-restart") {
+    result("faults-result", "ok", `controller restart asked at t = ${Number(d.t_plant_s).toFixed(3)} s: the plant goes safe ` +
+      "while the controller is down; when the events say it is back, take control, reset and arm");
+  } else if (res.ok) result("faults-result", "ok", `${t.kind} injected at t = ${Number(d.t_plant_s).toFixed(3)} s: watch the events and the plots`);
   else result("faults-result", "bad", `${t.kind} refused, nothing injected:\n${reasonsOf(res)}`);
 }
 
