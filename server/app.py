@@ -7,11 +7,13 @@
   carrying every controller sample since the previous frame, one bounded drop-oldest queue per
   client (``server.fanout``);
 - ``/viser/``: the 3D view, viser's own server bound to 127.0.0.1 and reverse-proxied here (HTTP
-  and websocket, ``server.proxy``), so that one address serves everything.
+  and websocket, ``server.proxy``), so that one address serves everything;
+- ``/review/``: the Rerun web viewer, from the console's cache (``server.review``), to open a
+  recording in the browser.
 
 Who may do what is the security layer's (``server.security``, docs/security.md): the ASGI gate
 here in front of every route (the Host header one of the console's names against DNS
-rebinding; a session for ``/api/*``, ``/ws/*`` and ``/viser*``; the Origin and the CSRF token of every POST/DELETE; websockets refused before they are accepted; viewers
+rebinding; a session for ``/api/*``, ``/ws/*``, ``/viser*`` and ``/review*``; the Origin and the CSRF token of every POST/DELETE; websockets refused before they are accepted; viewers
 command nothing), then each state-changing route's guard dependency (``server.routes.deps``:
 role, sequence number, time, rate and the pilot lease). Identity comes from the session: a
 body's ``by`` is ignored. Every command, accepted or refused, is audited. Over HTTPS (the
@@ -130,10 +132,16 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
     ctx = Ctx(console=console, security=security, fanout=Fanout(maxsize=queue_frames), scene=scene,
               recorder=recorder, recordings_dir=recordings_dir, viser_port=viser_port, frame_hz=frame_hz,
               last_event=console.last_event_id())
+    if recordings_dir is not None:  # review in the browser: the Rerun web viewer (server/review.py)
+        from .review import ViewerAssets
+
+        ctx.review = ViewerAssets()
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         task = asyncio.create_task(produce(ctx))
+        if ctx.review is not None and not ctx.review.have():
+            ctx.review.warm()
         proxy = None
         if viser_port is not None:
             from .proxy import ViserProxy

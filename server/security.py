@@ -10,7 +10,7 @@ audited. It holds one lock: the request threads, the event loop and the pilot th
 
 Rules (docs/security.md): every request, the page's files included, must name one of the
 console's own names in its ``Host`` header (``check_host``: DNS rebinding); every ``/api/*`` but
-login and session, ``/ws/*`` and ``/viser*`` need
+login and session, ``/ws/*``, ``/viser*`` and ``/review*`` need
 a session; every POST/DELETE but login needs the session's ``X-CSRF-Token`` and, when the browser
 sends one, the server's own ``Origin`` (a websocket must send it); viewers command nothing;
 operators need the lease for everything but e-stop, preview and camera; admins also manage users,
@@ -192,7 +192,8 @@ class Security:
 
     def gate_http(self, method: str, path: str, c: Caller, headers: dict[str, str], scheme: str, host: str) -> None:
         """Raise Refused unless this HTTP request may reach its route (module docstring)."""
-        if not (path.startswith("/api/") or path == "/api" or path == "/viser" or path.startswith("/viser/")):
+        if not (path.startswith("/api/") or path == "/api" or path == "/viser" or path.startswith("/viser/")
+                or path == "/review" or path.startswith("/review/")):
             return  # the page, its scripts and styles are public
         changing = method.upper() in _STATE_CHANGING
         origin = headers.get("origin")

@@ -12,6 +12,7 @@
 | ``recordings`` | ``/api/recordings``, ``/api/recordings/{name}`` |
 | ``telemetry`` | ``/ws/telemetry`` (and its frame producer), ``/api/status``, ``/api/description``, ``/api/events`` |
 | ``view3d`` | ``/api/camera``; ``/viser``, ``/viser/...`` (the proxied 3D view) |
+| ``review`` | ``/review``, ``/review/...`` (the Rerun web viewer, served by the console: server/review.py) |
 
 ``deps`` holds what they share: the application's context and the guard dependencies
 (:class:`~uvms.server.routes.deps.Command` and friends) that :func:`check_guarded` requires of
@@ -20,11 +21,11 @@ every state-changing route.
 
 from __future__ import annotations
 
-from . import faults, lease, ops, params, recordings, reference, session, telemetry, users, view3d
+from . import faults, lease, ops, params, recordings, reference, review, session, telemetry, users, view3d
 from .deps import check_guarded
 
 __all__ = ["ROUTERS", "check_guarded", "view3d"]
 
 #: every router, included in this order by ``server.app.create_app`` (view3d's viser proxy apart)
 ROUTERS = (session.router, lease.router, users.router, telemetry.router, params.router, reference.router,
-           view3d.router, ops.router, faults.router, recordings.router)
+           view3d.router, ops.router, faults.router, recordings.router, review.router)

@@ -51,6 +51,8 @@ class Ctx:
     recorder: Any = None
     recordings_dir: Path | None = None
     viser_port: int | None = None
+    #: the Rerun web viewer's files (server/review.py ``ViewerAssets``; None: no recordings)
+    review: Any = None
     frame_hz: float = 50.0
     #: frames produced so far (``/api/status`` ``frames``)
     frames: int = 0

@@ -20,8 +20,8 @@ def get_recordings(ctx: CtxDep) -> dict:
     for it in items:
         it["url"] = f"/api/recordings/{it['name']}"
     return {"directory": str(d) if d else None, "recordings": items,
-            "open_with": ["rerun FILE.rrd  (the native viewer, ships with rerun-sdk: .venv/bin/rerun)",
-                          "rerun --serve-web FILE.rrd  (the local web viewer)"]}
+            "open_with": ["review: the Rerun web viewer in this browser (/review/?url=<this console>/api/recordings/NAME)",
+                          "rerun FILE.rrd  (the native viewer, ships with rerun-sdk: .venv/bin/rerun)"]}
 
 
 @router.get("/recordings/{name}", summary="Download one recording", response_class=FileResponse)
