@@ -10,9 +10,10 @@ Rerun 0.41 places URDF geometry in *named* transform frames (one per link, e.g. 
   pose is logged once, for the robot and for the thrust arrows drawn in the hull frame;
 - ``world/panel_model/mount``: static, the panel URDF's ``world`` frame is the recording's
   ``world`` entity (docs/conventions.md {I});
-- ``world/robot/joints/<joint>``: per revolute joint, its parent and child frames and its origin's
-  translation once (static), then one rotation quaternion per snapshot (``send_columns``): 4
-  floats per joint and snapshot, no geometry after the first.
+- ``world/robot/joints/<joint>``: per revolute joint and snapshot (``send_columns``), its parent
+  and child frames, its origin's translation and its rotation; all temporal, since the loader
+  already holds the joint statically on ``/tf_static`` (a second static one for the same child
+  frame is an error in the viewer).
 
 Entities of the loader: ``world/robot/<robot name>/visual_geometries/<link>/<visual>`` and
 ``world/panel_model/uvms_panel/...``.
@@ -80,10 +81,7 @@ class RobotModel:
         self.joints = [j for j in tree.joints() if j.joint_type in ("revolute", "continuous")]
         self._origin_q = []
         self._axis = []
-        for j in self.joints:
-            rec.log(f"{ROBOT_PREFIX}/joints/{j.name}",
-                    rr.Transform3D(translation=j.origin_xyz, parent_frame=j.parent_link, child_frame=j.child_link),
-                    static=True)
+        for j in self.joints:  # (logged at the snapshots only: the loader's /tf_static holds them statically)
             self._origin_q.append(_rpy_quat_xyzw(*j.origin_rpy))
             ax = np.asarray(j.axis, dtype=np.float64)
             self._axis.append(ax / np.linalg.norm(ax))
@@ -103,5 +101,9 @@ class RobotModel:
             half = 0.5 * np.nan_to_num(q[:, k])
             s = np.sin(half)
             rot = np.column_stack([self._axis[k][0] * s, self._axis[k][1] * s, self._axis[k][2] * s, np.cos(half)])
+            n = rot.shape[0]
             self.rec.send_columns(f"{ROBOT_PREFIX}/joints/{j.name}", indexes=[index],
-                                  columns=rr.Transform3D.columns(quaternion=_quat_mul_xyzw(self._origin_q[k], rot)))
+                                  columns=rr.Transform3D.columns(
+                                      translation=np.tile(np.asarray(j.origin_xyz, dtype=np.float64), (n, 1)),
+                                      quaternion=_quat_mul_xyzw(self._origin_q[k], rot),
+                                      parent_frame=[j.parent_link] * n, child_frame=[j.child_link] * n))

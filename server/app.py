@@ -133,9 +133,9 @@ def create_app(console: ConsoleBus, security: Security, *, recordings_dir: Path 
               recorder=recorder, recordings_dir=recordings_dir, viser_port=viser_port, frame_hz=frame_hz,
               last_event=console.last_event_id())
     if recordings_dir is not None:  # review in the browser: the Rerun web viewer (server/review.py)
-        from .review import ViewerAssets
+        from .review import RecordingLinks, ViewerAssets
 
-        ctx.review = ViewerAssets()
+        ctx.review, ctx.review_links = ViewerAssets(), RecordingLinks()
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):

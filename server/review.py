@@ -5,17 +5,24 @@ network, from the recordings list.
 rerun-sdk embeds its web viewer (``index.html``, ``re_viewer.js``, the 43 MB
 ``re_viewer_bg.wasm``) in its extension module and serves it only from a server of its own, which
 it binds to every address and cannot stop. So the console copies the files once per Rerun
-version into its cache (``$XDG_CACHE_HOME/uvms/rerun-web-<version>/``, by default
+version into its cache (``$XDG_CACHE_HOME/uvms/rerun-web-<version>-<patch>/``, by default
 ``~/.cache/uvms``) from a short-lived child process (``python -m uvms.server.review PORT``) that
 lives only while they are copied, and serves them from there behind its own login like every
-other route. The viewer then fetches the recording from ``/api/recordings/NAME`` of the same
-origin, with the viewer's session cookie.
+other route (its page without its links to web fonts on the internet). The viewer fetches the recording without the page's cookie (its fetch omits
+credentials), so the recordings list hands a logged-in page a link that carries its own proof:
+``/review/rrd/<expiry>/<signature>/<NAME>.rrd``, an HMAC of the name and the expiry with a key
+the console draws at its start (:class:`RecordingLinks`), valid for an hour, for that one file.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import hmac
 import logging
 import os
+import re
+import secrets
 import socket
 import subprocess
 import sys
@@ -24,7 +31,7 @@ import time
 import urllib.request
 from pathlib import Path
 
-__all__ = ["VIEWER_FILES", "CSP", "ViewerAssets", "cache_root"]
+__all__ = ["VIEWER_FILES", "CSP", "ViewerAssets", "RecordingLinks", "cache_root"]
 
 log = logging.getLogger("uvms.server")
 
@@ -36,6 +43,35 @@ VIEWER_FILES = ("index.html", "re_viewer.js", "re_viewer_bg.wasm", "favicon.ico"
 CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; "
        "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
        "connect-src 'self'; worker-src 'self' blob:; frame-ancestors 'self'")
+
+
+class RecordingLinks:
+    """Signed links to one recording each, for the web viewer's cookie-less fetch."""
+
+    def __init__(self, ttl_s: float = 3600.0) -> None:
+        self._key = secrets.token_bytes(32)
+        self.ttl_s = ttl_s
+
+    def _sig(self, name: str, exp: int) -> str:
+        mac = hmac.new(self._key, f"{name}|{exp}".encode(), hashlib.sha256).digest()
+        return base64.urlsafe_b64encode(mac[:18]).decode()
+
+    def path(self, name: str, now_s: float | None = None) -> str:
+        """``/review/rrd/<expiry>/<signature>/<name>``, valid for ``ttl_s`` from now."""
+        exp = int((time.time() if now_s is None else now_s) + self.ttl_s)
+        return f"/review/rrd/{exp}/{self._sig(name, exp)}/{name}"
+
+    def valid(self, name: str, exp: int, sig: str, now_s: float | None = None) -> bool:
+        return (time.time() if now_s is None else now_s) <= exp and hmac.compare_digest(sig, self._sig(name, exp))
+
+
+#: the cache directory's suffix: bumped when what the console changes in the files changes
+_PATCH = 1
+
+
+def offline_index(html: str) -> str:
+    """The viewer's page without its links to web fonts on the internet (it falls back to its own)."""
+    return re.sub(r"<link\b[^>]*fonts\.(?:googleapis|gstatic)\.com[^>]*>", "", html, flags=re.S)
 
 
 def cache_root() -> Path:
@@ -60,7 +96,7 @@ class ViewerAssets:
     """The web viewer's files in ``root/rerun-web-<version>/``, copied on first use (``ready``)."""
 
     def __init__(self, root: Path | None = None, start_timeout_s: float = 120.0) -> None:
-        self.dir = (root or cache_root()) / f"rerun-web-{_rerun_version()}"
+        self.dir = (root or cache_root()) / f"rerun-web-{_rerun_version()}-{_PATCH}"
         self.start_timeout_s = start_timeout_s
         self._lock = threading.Lock()
         self.error = ""
@@ -113,7 +149,10 @@ class ViewerAssets:
             tmp.mkdir(parents=True, exist_ok=True)
             for name in VIEWER_FILES:
                 with urllib.request.urlopen(base + name, timeout=60) as r:
-                    (tmp / name).write_bytes(r.read())
+                    body = r.read()
+                if name == "index.html":
+                    body = offline_index(body.decode("utf-8")).encode("utf-8")
+                (tmp / name).write_bytes(body)
             self.dir.parent.mkdir(parents=True, exist_ok=True)
             if self.dir.exists():  # another console copied them meanwhile
                 for f in tmp.iterdir():

@@ -200,7 +200,7 @@ class Security:
         if changing and origin is not None and not self.own_origin_ok(origin, scheme, host):
             raise self._audited(c, f"{method} {path}", _refuse(403, "origin", f"Origin {origin!r} is not this "
                                                                               "server's own"), changing)
-        if path in _PUBLIC_API:
+        if path in _PUBLIC_API or path.startswith("/review/rrd/"):  # the latter: a signed link (server/review.py)
             return
         if c.session is None:
             raise self._audited(c, f"{method} {path}", _refuse(401, "login", "log in first (no valid session)"),

@@ -53,6 +53,8 @@ class Ctx:
     viser_port: int | None = None
     #: the Rerun web viewer's files (server/review.py ``ViewerAssets``; None: no recordings)
     review: Any = None
+    #: signed links to one recording each, for the viewer's cookie-less fetch (``RecordingLinks``)
+    review_links: Any = None
     frame_hz: float = 50.0
     #: frames produced so far (``/api/status`` ``frames``)
     frames: int = 0

@@ -19,6 +19,8 @@ def get_recordings(ctx: CtxDep) -> dict:
     items = recorder_mod.list_recordings(d) if d else []
     for it in items:
         it["url"] = f"/api/recordings/{it['name']}"
+        if ctx.review_links is not None:  # for the web viewer (/review/): a signed link, valid an hour
+            it["review"] = ctx.review_links.path(it["name"])
     return {"directory": str(d) if d else None, "recordings": items,
             "open_with": ["review: the Rerun web viewer in this browser (/review/?url=<this console>/api/recordings/NAME)",
                           "rerun FILE.rrd  (the native viewer, ships with rerun-sdk: .venv/bin/rerun)"]}

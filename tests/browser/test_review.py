@@ -5,8 +5,9 @@ and nothing installed.
 
 - ``/review/`` needs a login, like ``/api/*`` (401 without one);
 - the list's "review" link of a finished run opens a new tab on ``/review/?url=...``; the viewer's
-  page, script and wasm come from the console, and the viewer fetches the recording's bytes from
-  ``/api/recordings/NAME`` of the same origin with the session (200, the file's whole size);
+  page, script and wasm come from the console, and the viewer fetches the recording's bytes by the
+  signed link the list gave (its fetch carries no cookie; 200, the file's whole size); a forged or
+  altered link is refused (403);
 - the viewer runs (its canvas, no crash message) and nothing is fetched from another origin.
 """
 
@@ -48,6 +49,14 @@ def test_a_recording_opens_in_the_viewer_served_by_the_console(system):
 
     assert system.client().get("/review/").status_code == 401  # a login first, like the API
     rec = finished_recording(system)
+    # the viewer's fetch carries no cookie: the list gives a signed link, and a forged one is refused
+    assert rec["review"].startswith("/review/rrd/") and rec["review"].endswith("/" + rec["name"])
+    anon = system.client()
+    assert anon.get(rec["review"]).status_code == 200
+    exp, sig = rec["review"].split("/")[3:5]
+    for forged in (f"/review/rrd/{int(exp) + 1}/{sig}/{rec['name']}", f"/review/rrd/{exp}/{sig[:-2]}AA/{rec['name']}"):
+        r = anon.get(forged)
+        assert r.status_code == 403 and "recordings list" in r.json()["detail"], forged
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
@@ -55,14 +64,13 @@ def test_a_recording_opens_in_the_viewer_served_by_the_console(system):
             foreign, rrd = [], []
             ctx.on("request", lambda r: foreign.append(r.url)
                    if not r.url.startswith(system.url) and not r.url.startswith(("data:", "blob:")) else None)
-            ctx.on("response", lambda r: rrd.append(r) if "/api/recordings/" in r.url else None)
+            ctx.on("response", lambda r: rrd.append(r) if "/review/rrd/" in r.url else None)
             pg = ctx.new_page()
             pg.set_default_timeout(CEILING_S * 1000)
             login(pg, system, "viewer")
             link = pg.locator(f"#recordings li:has-text('{rec['name']}') a.review")
             wait_js(pg, f"[...document.querySelectorAll('#recordings a.review')].some(a => "
-                        f"a.href.includes(encodeURIComponent('/api/recordings/{rec['name']}')))",
-                    CEILING_S, "the finished run's review link")
+                        f"a.href.includes('{rec['name']}'))", CEILING_S, "the finished run's review link")
             with ctx.expect_page() as new:
                 link.first.click()
             view = new.value
@@ -74,11 +82,11 @@ def test_a_recording_opens_in_the_viewer_served_by_the_console(system):
             wait_js(view, "!!document.querySelector('canvas')", 3 * CEILING_S, "the viewer's canvas")
             deadline = time.monotonic() + 3 * CEILING_S
             while not any(r.status == 200 for r in rrd) and time.monotonic() < deadline:
-                time.sleep(0.5)
+                view.wait_for_timeout(500)  # (Playwright's sync API hands its events over only inside its calls)
             ok = [r for r in rrd if r.status == 200]
             assert ok, ([(r.url, r.status) for r in rrd], logs[-20:])
             assert len(ok[0].body()) == rec["size_bytes"]  # the whole recording, through the session
-            time.sleep(5.0)  # let it decode and draw (what is asserted next must hold after that too)
+            view.wait_for_timeout(5000)  # let it decode and draw (what is asserted next must hold after that too)
             assert "Rerun has crashed" not in js(view, "document.body.innerText"), logs[-20:]
             assert js(view, "!!document.querySelector('canvas')"), logs[-20:]
             assert foreign == [], foreign  # offline: nothing from another origin

@@ -62,7 +62,11 @@ def test_the_joints_move_with_the_runs_joint_angles(run, rrd):
     C = run.columns
     for i in range(1, 5):
         ent = f"/world/robot/joints/arm_joint_{i}"
-        assert rrd.static_value(ent, "Transform3D:child_frame") == [f"arm_link_{i}"]
+        # all temporal (the loader holds the joint statically on /tf_static: a second static one for
+        # the same child frame is an error in the viewer)
+        assert ent not in rrd.static
+        _, child = rrd.column(ent, "Transform3D:child_frame")
+        assert {c[0] for c in child} == {f"arm_link_{i}"}
         t_ns, quats = rrd.column(ent, "Transform3D:quaternion")
         assert len(quats) == K
         np.testing.assert_array_equal(t_ns, np.round(run.snapshot_t_s * 1e9).astype(np.int64))
@@ -83,5 +87,5 @@ def test_the_joints_move_with_the_runs_joint_angles(run, rrd):
 
 def test_the_model_costs_little_in_the_file(paths, run):
     robot, bare = (p.stat().st_size for p in paths)
-    # the geometry once and 4 floats per joint and snapshot: a few per cent of the run's series
+    # the geometry once, and per joint and snapshot its frames, translation and rotation: a few per cent
     assert robot - bare < 0.1 * bare, (robot, bare)

@@ -16,7 +16,7 @@ export async function loadRecordings() {
     const all = parts[r.run];
     const part = all.length > 1 ? `, part ${r.part} of ${all.length}` : "";
     li.innerHTML = `<a href="${r.url}" download>${r.name}</a> ${mb} MB, ${dur}${part}${r.active ? " (recording)" : ""} `;
-    if (r.part === 1 || all.length === 1) li.appendChild(reviewLink(all));
+    if (r.review && (r.part === 1 || all.length === 1)) li.appendChild(reviewLink(all));
     ul.appendChild(li);
   }
   if (!res.data.recordings.length) ul.innerHTML = "<li class='dim'>none yet</li>";
@@ -27,7 +27,7 @@ export async function loadRecordings() {
 // part of the run at once: one recording id, so the viewer shows them as one recording.
 export function reviewUrl(recs) {
   const q = new URLSearchParams();
-  for (const r of recs) q.append("url", location.origin + r.url);
+  for (const r of recs) q.append("url", location.origin + (r.review || r.url));  // a signed link: the viewer sends no cookie
   return "/review/?" + q.toString();
 }
 
