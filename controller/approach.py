@@ -10,7 +10,11 @@ breach or an e-stop with the tool off the panel, ``arm`` therefore runs this app
   while there is no force, slowing down linearly as the force builds up, backing off above
   ``f_target`` (a saturated proportional force loop, no stiffness needed). y, z and the orientation
   are held where the approach started: ``ydot_r, zdot_r = sat(-k_h (p - p_hold), v_max)`` and
-  ``L^T omega_r = -k_h e_o(R_e, R_start)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``, where
+  ``L^T omega_r = -k_h e_o(R_e, R_hold)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``, where
+  ``R_hold`` is the start's orientation, or the reference's when the start's orientation error is
+  outside ``hold_window_fraction`` of the law's orientation window (a disarmed vehicle that drifted
+  and turned: the law could not start there; the hand-over also needs the orientation errors
+  inside that window, the orientation guard and the time guard allow for the turn back), and
   ``p_hold`` is the start point kept within ``hold_window_fraction`` of the law's start window around
   the path reference, ``p_hold = p_d + clip(p_start - p_d, -h M_lower, h M_upper)`` (with the reference's
   rate fed forward while clipped): a start inside that window is held where it is; one outside (the
@@ -198,6 +202,10 @@ class ApproachState:
     stop_since_s: float | None = None
     reason: str = ""
     yz_excess_m: float | None = None  #: m, how far the start was from p_hold (set at the first step)
+    #: the orientation held (world, tool): the start's, or the reference's when the start is outside
+    #: the hold window of the law's orientation window (set at the first step; None before)
+    R_hold: np.ndarray | None = None
+    o_excess: float | None = None  #: |e_o| of the start against R_hold (set at the first step)
 
 
 @dataclass(frozen=True)
@@ -284,11 +292,21 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     excess = state.yz_excess_m
     if excess is None:
         excess = float(np.max(np.abs(off0 - off)))
-    e_hold = np.r_[p_t[1:] - hold, orientation_error(R_e, state.R_start)]
+    # the orientation: the start's, unless it is outside h of the law's orientation window, then the
+    # reference's (a start the drifting vehicle turned away: the law could not start there)
+    R_hold, o_excess = state.R_hold, state.o_excess
+    if R_hold is None:
+        e_o0 = orientation_error(state.R_start, ref.R_world_desired)
+        inside = bool(np.all((e_o0 > -h * np.asarray(P.M_lower[3:6])) & (e_o0 < h * np.asarray(P.M_upper[3:6]))))
+        R_hold = state.R_start if inside else np.asarray(ref.R_world_desired, dtype=float)
+        o_excess = 0.0 if inside else float(np.linalg.norm(orientation_error(state.R_start, R_hold)))
+    e_hold = np.r_[p_t[1:] - hold, orientation_error(R_e, R_hold)]
     e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1],
               orientation_error(R_e, ref.R_world_desired)]
     room = 0.5 * (1.0 + h)  # the y, z errors the hand-over accepts: (h + 1) / 2 of the start window
     yz_ok = bool(np.all((e[1:3] > -room * np.asarray(P.M_lower[1:3])) & (e[1:3] < room * np.asarray(P.M_upper[1:3]))))
+    # and the orientation inside the law's own start window (rho(0) = 1)
+    o_ok = bool(np.all((e[3:6] > -np.asarray(P.M_lower[3:6])) & (e[3:6] < np.asarray(P.M_upper[3:6]))))
     elapsed = t - state.t0_s
     phase, reason, new_phase = state.phase, state.reason, None
     dwell, stop_since = state.dwell_since_s, state.stop_since_s
@@ -302,16 +320,18 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m + excess:
             problem = (f"the tool drifted {1e3 * float(np.max(np.abs(e_hold[:2]))):.0f} mm along the panel "
                        f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
-        elif settled and float(np.linalg.norm(e_hold[2:])) > A.orientation_tolerance:
+        elif settled and float(np.linalg.norm(e_hold[2:])) > A.orientation_tolerance + o_excess:
             problem = (f"the tool's orientation drifted |e_o| = {float(np.linalg.norm(e_hold[2:])):.3g} "
-                       f"(tolerance {A.orientation_tolerance:g})")
+                       f"(tolerance {A.orientation_tolerance + o_excess:g})")
         elif dist > A.max_distance_m:
             problem = f"no contact within {A.max_distance_m:g} m of travel"
-        elif elapsed > A.max_time_s + excess / A.speed_mps:  # plus the way back along the panel
-            problem = f"no contact within {A.max_time_s + excess / A.speed_mps:g} s"
+        elif elapsed > A.max_time_s + excess / A.speed_mps + (5.0 / A.hold_gain_per_s if o_excess else 0.0):
+            # plus the way back along the panel, and 5 time constants to turn back when it must
+            problem = (f"no contact within "
+                       f"{A.max_time_s + excess / A.speed_mps + (5.0 / A.hold_gain_per_s if o_excess else 0.0):g} s")
         if problem is not None:
             phase, reason, new_phase, stop_since, dwell = "stopping", problem, "stopping", t, None
-        elif lo < f < hi and yz_ok:
+        elif lo < f < hi and yz_ok and o_ok:
             if dwell is None:
                 dwell = t
             if t - dwell >= A.dwell_s - 1e-12:
@@ -324,7 +344,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         if float(np.linalg.norm(v_tool[:3])) < A.stop_speed_mps or t - (stop_since or t) >= A.stop_time_s:
             phase, new_phase = "failed", "failed"
     new_state = ApproachState(state.t0_s, phase, f, zf, p_t, R_e, state.p_start_m, state.R_start, state.d_hat,
-                              state.q_nom, dwell, stop_since, reason, excess)
+                              state.q_nom, dwell, stop_since, reason, excess, R_hold, o_excess)
     if phase in ("contact", "failed"):
         return tau_full, tel(new_state, e, zn, zn, v_n, dist, new_phase), new_state
     # --- the task-space reference velocity
@@ -334,7 +354,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         f_t = A.target_force_N if A.target_force_N is not None else 0.5 * (lo + hi)
         xr[0] = A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
         xr[1:3] = ff_yz + np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
-        L = L_matrix(R_e, state.R_start)
+        L = L_matrix(R_e, R_hold)
         try:
             xr[3:] = np.linalg.solve(L.T, -A.hold_gain_per_s * e_hold[2:])
         except np.linalg.LinAlgError:

@@ -355,3 +355,63 @@ def test_the_scenarios_approach_section_reaches_the_params_strictly():
         with pytest.raises(ScenarioError) as e:
             loads_scenario("[controller.approach]\n" + text + "\n")
         assert why in str(e.value), str(e.value)
+
+
+def test_a_tank_turned_away_from_the_panel_turns_back_before_the_law_takes_over():
+    """The soak's failure (docs/faults.md "Soak"): after a retract the disarmed tank drifted and
+    turned, so its tool's orientation error was outside the law's window (|e_o| < 0.3); the approach
+    held that orientation, made contact, and the law could not start ("approach failed: the law
+    cannot start at contact"). Now the approach turns the tool back to the reference's orientation
+    while it approaches, hands over with the orientation inside the window, and the law then holds
+    every true error inside its envelope for 3 s."""
+    s = load_scenario("tank")
+    kin, _ = robot_description(s.robot.preset)
+    rng = np.random.default_rng(s.seed)
+    plant = plant_from_scenario(s, rng)
+    L = plant.model.layout
+    law = build_controller(s, plant)
+    P = law.params
+    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
+    ref_fn = compile_reference(s.reference)
+    p_tool = plant.state0.contact[4:7].copy()
+    p_tool[0] = plant.model.params.contact.panel_x_m - 0.02  # 2 cm off the panel
+    rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, 0.45]  # turned 0.45 rad away
+    st = initial_state(plant.model, p_tool, tuple(rpy), s.initial.joints_rad, plant.state0.current)
+    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
+    dt = plant.control_period_s
+
+    def e_true(st, ref):
+        return np.r_[st.contact[0] - ref.f_d_N, st.contact[5:7] - ref.p_d_m,
+                     orientation_error(quat_to_rot(st.x[L.q]) @ tool_pose_body(kin, st.x[L.qj])[1],
+                                       ref.R_world_desired)]
+
+    e0 = e_true(st, ref_fn(0.0))
+    assert np.max(np.abs(e0[3:])) > P.M_upper[3]  # the law could not start with this orientation
+    ast, cst, t_hand, rows = None, None, None, []
+    for _ in range(int(round(40.0 / dt))):
+        true = true_signals(plant.model, st)
+        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
+        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
+                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        ref = ref_fn(st.t_s)
+        if cst is None:
+            if ast is None:
+                ast = approach_init(P, A, inp)
+            tau, at, ast = approach_step(P, A, ast, inp, ref)
+            assert at.phase in ("moving", "contact"), at.reason
+            if at.phase == "contact":
+                assert np.all(np.abs(e_true(st, ref)[3:]) < P.M_upper[3:])  # turned back inside the window
+                cst = law.init(inp, ref)
+                assert cst.breach is None
+                tau, tel, cst = law.step(cst, inp, ref)
+                t_hand = st.t_s
+        else:
+            tau, tel, cst = law.step(cst, inp, ref)
+            rho = np.asarray(tel.rho)
+            rows.append((st.t_s, e_true(st, ref), -P.M_lower * rho, P.M_upper * rho, tel.breach))
+            if st.t_s >= t_hand + 3.0:
+                break
+        st = plant_step(plant.model, st, np.asarray(tau, dtype=float), plant.step, plant.current, rng)
+    assert t_hand is not None, "no hand-over"
+    assert rows and rows[-1][0] >= t_hand + 3.0 - 1e-9
+    assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []
