@@ -464,24 +464,33 @@ class LiveFaultError(ValueError):
         super().__init__("; ".join(self.reasons))
 
 
+def _live_table(table, instead: str) -> None:
+    """A live fault's table is a table, without ``start_s`` (it starts now)."""
+    if not isinstance(table, dict):
+        raise LiveFaultError([f"fault: expected a table, got {type(table).__name__}"])
+    if "start_s" in table:
+        raise LiveFaultError([f"fault.start_s: a live fault starts now; give {instead} instead"])
+
+
+def _validated(table: dict, start_s: float):
+    """The fault of ``table`` starting at ``start_s``, by a scenario's rules."""
+    try:
+        return _LiveTable.model_validate({"fault": {**table, "start_s": start_s}}).fault
+    except ValidationError as exc:
+        raise LiveFaultError(error_lines(exc, _LiveTable)) from None
+
+
 def live_fault(table: dict, t_now_s: float, thruster_names: tuple[str, ...], n_joints: int = N_JOINTS):
     """The fault of ``table`` (a ``[[faults]]`` table: ``kind`` and its keys, no ``start_s``)
     starting at the plant's time ``t_now_s``, checked by the same rules as a scenario's and against
     this plant's thrusters and joints. Returns (the validated fault, its one-fault plan); raises
     :class:`LiveFaultError` naming each key and rule broken."""
-    if not isinstance(table, dict):
-        raise LiveFaultError([f"fault: expected a table, got {type(table).__name__}"])
-    if "start_s" in table:
-        raise LiveFaultError(["fault.start_s: a live fault starts now (the plant's time); give "
-                              "duration_s (0 = until cleared) instead"])
+    _live_table(table, "duration_s (0 = until cleared)")
     if table.get("kind") == "controller-restart":
         raise LiveFaultError(["fault.kind: \"controller-restart\" is a process fault, not the plant's: "
                               "the console sends it to the supervisor of `uvms up` (its process_faults queryable); "
                               "without one, stop the controller process and start it again yourself"])
-    try:
-        f = _LiveTable.model_validate({"fault": {**table, "start_s": max(float(t_now_s), 0.0)}}).fault
-    except ValidationError as exc:
-        raise LiveFaultError(error_lines(exc, _LiveTable)) from None
+    f = _validated(table, max(float(t_now_s), 0.0))
     try:
         plan = plan_faults([f], thruster_names, n_joints)
     except ValueError as exc:
@@ -494,18 +503,11 @@ def live_restart(table: dict) -> ControllerRestartFault:
     ``{"kind": "controller-restart", "duration_s": D}``, starting now, checked by the rules of a
     scenario's ``[[faults]]`` table (D > 0: how long the process is down). Raises
     :class:`LiveFaultError` naming each key and rule broken."""
-    if not isinstance(table, dict):
-        raise LiveFaultError([f"fault: expected a table, got {type(table).__name__}"])
-    if "start_s" in table:
-        raise LiveFaultError(["fault.start_s: a live fault starts now; give duration_s (how long the controller is "
-                              "down, s) instead"])
+    _live_table(table, "duration_s (how long the controller is down, s)")
     if table.get("kind") != "controller-restart":
         raise LiveFaultError([f"fault.kind: the supervisor of `uvms up` takes \"controller-restart\" only, got "
                               f"{table.get('kind')!r}: the plant takes the others (its faults queryable)"])
-    try:
-        return _LiveTable.model_validate({"fault": {**table, "start_s": 0.0}}).fault
-    except ValidationError as exc:
-        raise LiveFaultError(error_lines(exc, _LiveTable)) from None
+    return _validated(table, 0.0)
 
 
 def merge_plans(a: FaultPlan, b: FaultPlan) -> FaultPlan:

@@ -271,6 +271,17 @@ def test_the_supervisor_goes_to_approach_without_contact_and_back():
     assert on_approach_outcome(Supervisor(), "contact", "x") == Supervisor()  # not approaching: unchanged
 
 
+def _tank():
+    """The tank scenario's plant, law, approach parameters and reference (seeded as the scenario)."""
+    s = load_scenario("tank")
+    kin, _ = robot_description(s.robot.preset)
+    rng = np.random.default_rng(s.seed)
+    plant = plant_from_scenario(s, rng)
+    law = build_controller(s, plant)
+    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
+    return s, kin, rng, plant, plant.model.layout, law, law.params, A, compile_reference(s.reference)
+
+
 def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the_path():
     """The tank (4-DoF vehicle, passive roll and pitch): tracking, an e-stop at 1 s (the plant's own
     safe effort: no thrust, joints braked), the tool pushed off the panel and, with no thrust holding
@@ -279,15 +290,7 @@ def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the
     true error inside its envelope for 4 s."""
     from uvms.sim.node import safe_command
 
-    s = load_scenario("tank")
-    kin, _ = robot_description(s.robot.preset)
-    rng = np.random.default_rng(s.seed)
-    plant = plant_from_scenario(s, rng)
-    L = plant.model.layout
-    law = build_controller(s, plant)
-    P = law.params
-    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
-    ref_fn = compile_reference(s.reference)
+    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
     st, sst, dt = plant.state0, plant.sensor_state0, plant.control_period_s
     mode, cst, ast, e_start, rows = "track", None, None, None, []
     for k in range(int(round(14.0 / dt))):
@@ -364,15 +367,7 @@ def test_a_tank_turned_away_from_the_panel_turns_back_before_the_law_takes_over(
     cannot start at contact"). Now the approach turns the tool back to the reference's orientation
     while it approaches, hands over with the orientation inside the window, and the law then holds
     every true error inside its envelope for 3 s."""
-    s = load_scenario("tank")
-    kin, _ = robot_description(s.robot.preset)
-    rng = np.random.default_rng(s.seed)
-    plant = plant_from_scenario(s, rng)
-    L = plant.model.layout
-    law = build_controller(s, plant)
-    P = law.params
-    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
-    ref_fn = compile_reference(s.reference)
+    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
     p_tool = plant.state0.contact[4:7].copy()
     p_tool[0] = plant.model.params.contact.panel_x_m - 0.02  # 2 cm off the panel
     rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, 0.45]  # turned 0.45 rad away
