@@ -452,7 +452,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from uvms.nodes import run_controller
 
     return run_controller(_scenario_with_sets(args), _bus_cfg(args), args.arm, args.telemetry_every,
-                          pilot_timeout_s=args.pilot_timeout, **_sched_args(args, CONTROLLER_RT_PRIORITY))
+                          pilot_timeout_s=args.pilot_timeout, stale_after_s=args.stale_after,
+                          **_sched_args(args, CONTROLLER_RT_PRIORITY))
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
@@ -536,6 +537,10 @@ def _add_bus_processes(sub: Any) -> None:
             p.add_argument("--pilot-timeout", type=_positive_float, default=None, metavar="S",
                            help="an arm under a pilot lease disarms when no Pilot naming a holder "
                                 "arrived for S seconds (default 1, or $UVMS_PILOT_TIMEOUT_S)")
+            p.add_argument("--stale-after", type=_positive_float, default=0.1, metavar="S",
+                           help="no State for S seconds: the state is stale, commanding stops and ops "
+                                "needing a fresh state are refused (default 0.1; a test bench on a "
+                                "shared, loaded machine may loosen it)")
         add_bus_arguments(p)
         p.set_defaults(handler=handler)
 

@@ -154,14 +154,15 @@ def plant_node(scenario, bus: BusConfig, lockstep: bool, command_timeout_periods
 
 
 def controller_node(scenario, bus: BusConfig, arm: bool, telemetry_every: int = 10,
-                    pilot_timeout_s: float | None = None):
+                    pilot_timeout_s: float | None = None, stale_after_s: float = 0.1):
     from uvms.controller.node import ControllerNode
 
     _, vd = robot_description(scenario.robot.preset)
     # the actuator limits are the rig's (here: the preset's thrusters and joints), as offline
     tau_max = controller_tau_max(build_model(preset(scenario.robot.preset)), vd)
     return ControllerNode(scenario.controller_settings(), lambda s: law_from_settings(s, tau_max),
-                          bus, arm=arm, telemetry_every=telemetry_every, pilot_timeout_s=pilot_timeout_s)
+                          bus, arm=arm, telemetry_every=telemetry_every, pilot_timeout_s=pilot_timeout_s,
+                          stale_after_s=stale_after_s)
 
 
 def console_description(scenario, robot: str = "uvms") -> dict:
@@ -243,12 +244,12 @@ def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float |
 
 def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int,
                    pilot_timeout_s: float | None = None, rt_priority: int | None = None,
-                   cpus: set[int] | None = None) -> int:
+                   cpus: set[int] | None = None, stale_after_s: float = 0.1) -> int:
     """``uvms controller``: the controller process; ``rt_priority``/``cpus`` as for the plant."""
     from uvms.bus.sched import freeze_heap
 
     sched = _schedule("controller", rt_priority, cpus)
-    node = controller_node(scenario, bus, arm, telemetry_every, pilot_timeout_s)
+    node = controller_node(scenario, bus, arm, telemetry_every, pilot_timeout_s, stale_after_s)
     done = threading.Event()
     _stop_on_signals(done.set)
     node.start()  # warms the law up first

@@ -36,6 +36,11 @@ ROOT = Path(__file__).resolve().parents[2]
 #: 2 cores) slows every process down, the simulated time with it; the tests wait on simulated
 #: time or on the event itself, and these ceilings only end a hang.
 CEILING_S = 120.0
+#: the controller's state-staleness limit here, s (its default 0.1 s: on a machine loaded with other
+#: work the lockstep loop stalls for longer, the state goes stale and an arm, hold or approach is
+#: refused "no fresh state"; the console tests look at the console, not at that rule, which
+#: tests/controller and tests/integration keep at its default)
+STALE_AFTER_S = 2.0
 #: ... and on a process's start (Python, numba's cache, Zenoh: at a load of 30 on 2 cores a plant
 #: was not on the bus after 120 s)
 START_CEILING_S = 300.0
@@ -269,7 +274,7 @@ class ConsoleSystem:
         # normal priority: at SCHED_FIFO (its default) the lockstep loop would take the CPU from
         # the browser's software WebGL, and the tests here watch the page, not the loop's deadlines
         self._spawn("controller", [str(UVMS), "controller", *common, *(["--arm"] if self.arm else []),
-                                   "--rt-priority", "off", *self._bus()])
+                                   "--rt-priority", "off", "--stale-after", repr(STALE_AFTER_S), *self._bus()])
         self.wait(lambda s: s["links"]["controller_alive"], START_CEILING_S, "controller alive")
 
     def restart_robot(self) -> None:
