@@ -10,6 +10,7 @@ injects faults (an instructor, a test engineer) is often not the one who flies."
 from __future__ import annotations
 
 import json
+import logging
 from typing import Annotated, Any, Union
 
 from fastapi import APIRouter, Depends, HTTPException
@@ -24,6 +25,7 @@ from .deps import Command, Commander, CtxDep
 __all__ = ["router", "FaultBody", "FaultsAnswer"]
 
 router = APIRouter(prefix="/api", tags=["faults"])
+log = logging.getLogger("uvms.server")
 
 #: the answer when nothing answers the query: the plant's words for the page
 NO_SIMULATOR = ("no simulator answers the fault query: faults are injected into the simulated plant "
@@ -59,6 +61,10 @@ def get_faults(ctx: CtxDep) -> dict:
         return _answer(ctx.console.faults("list"))
     except TimeoutError as e:
         raise HTTPException(503, str(e) if "console's link" in str(e) else NO_SIMULATOR) from None
+    except Exception as e:  # an unusable answer (the plant's error reply, a bad message): never a bare 500
+        log.exception("GET /api/faults")
+        raise HTTPException(502, f"the simulator's answer to the fault list was not usable ({type(e).__name__}: "
+                                 f"{e}); try again, and if it persists look at the plant's messages") from None
 
 
 def _ask(ctx, cmd: Commander, what: str, op: str, fault: dict | None):
@@ -72,6 +78,11 @@ def _ask(ctx, cmd: Commander, what: str, op: str, fault: dict | None):
     except (ValueError, BadMessage) as e:  # the bus contract refused the table itself (a bad key)
         sec.record(c, what, "refused", str(e), after=fault)
         return JSONResponse(status_code=422, content={"detail": {"accepted": False, "reasons": [str(e)], "live": []}})
+    except Exception as e:  # never a bare 500: said, logged and audited
+        log.exception("%s", what)
+        why = f"the answer was not usable ({type(e).__name__}: {e}); try again"
+        sec.record(c, what, "refused", why, after=fault)
+        raise HTTPException(502, why) from None
     sec.record(c, what, "accepted" if reply.accepted else "refused", "; ".join(reply.reasons), after=fault)
     ans = _answer(reply)
     if not reply.accepted:

@@ -44,9 +44,12 @@ def system(tmp_path_factory):
 def test_a_stalled_plant_greys_the_page_and_raises_one_alarm_until_it_runs_again(system, browser):
     pg = open_page(browser, system, "op")
     wait_js(pg, "window.uvms.frames > 20 && window.uvms.ages && !window.uvms.stale", CEILING_S, "fresh frames")
-    assert js(pg, ACTIVE) == 0 and "no alarm" in pg.locator("#alarms").inner_text()
+    # nothing active (on a loaded machine the start itself may have raised one, since cleared: a
+    # real stall; the nominal run's empty card is tests/server/test_server_alarms.py's)
+    wait_js(pg, f"{ACTIVE} === 0", CEILING_S, "no active alarm")
     assert "old" in pg.locator("#st-age").inner_text()
     before = raised(system)
+    last_id = max((a["id"] for a in system.admin().get("/api/alarms").json()["alarms"]), default=0)
     plant = system.procs["plant"]
     plant.send_signal(signal.SIGSTOP)
     try:
@@ -68,11 +71,13 @@ def test_a_stalled_plant_greys_the_page_and_raises_one_alarm_until_it_runs_again
             CEILING_S, "fresh again, the alarm cleared")
     assert pg.locator("#stale-banner").is_hidden()
     # cleared but not yet acknowledged: listed, with its button; the operator acknowledges it
-    li = pg.locator("#alarms li.cleared.unacked")
-    assert li.count() == 1, (pg.locator("#alarms").inner_text(), system.admin().get("/api/alarms").json())
-    alarm_id = int(li.get_attribute("data-id"))
+    new = [x for x in system.admin().get("/api/alarms").json()["alarms"] if x["id"] > last_id]
+    assert len(new) == 1 and not new[0]["active"] and new[0]["acked_by"] is None, new  # the stall's, cleared
+    alarm_id = new[0]["id"]
+    li = pg.locator(f"#alarms li.cleared.unacked[data-id='{alarm_id}']")
+    assert li.count() == 1, pg.locator("#alarms").inner_text()
     li.locator("button.a-ack").click()
-    wait_js(pg, "document.querySelectorAll('#alarms li.unacked').length === 0", CEILING_S, "acknowledged")
+    wait_js(pg, f"!document.querySelector(\"#alarms li.unacked[data-id='{alarm_id}']\")", CEILING_S, "acknowledged")
     assert any(e["who"] == "op" and e["what"] == f"alarm ack #{alarm_id}" and e["outcome"] == "accepted"
                for e in system.audit())
     assert raised(system) == before + 1, system.admin().get("/api/alarms").json()

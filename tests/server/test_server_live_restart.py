@@ -76,7 +76,9 @@ def test_an_operator_restarts_the_controller_of_uvms_up_live_and_it_comes_back(t
         assert op.login("op", USERS["op"][1]).status_code == 200
         assert viewer.login("viewer", USERS["viewer"][1]).status_code == 200
 
-        form = answered(op, "GET", "/api/faults").json()["form"]
+        r = answered(op, "GET", "/api/faults")
+        assert r.status_code == 200, r.text
+        form = r.json()["form"]
         assert "controller-restart" in form, sorted(form)  # the supervisor answers: uvms up's
         assert [f["name"] for f in form["controller-restart"]["fields"]] == ["duration_s"]
         assert "thruster-lost" in form  # the plant's beside it
