@@ -53,6 +53,13 @@ def _plant_off_the_panel(gap_m: float, seed: int = 3, dy_m: float = 0.0):
     return plant, st, sst, rng
 
 
+def _sense(plant, st, sst, dt, rng):
+    """The controller's input from the plant's sensors at ``st`` (ideal sensing), and the sensors' state."""
+    meas, sst = measure(true_signals(plant.model, st), plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
+    return ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
+                           meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N), sst
+
+
 def _true_errors(plant, st, ref) -> np.ndarray:
     """The true e of eq. (8) (the plant's force and tool pose), as uvms.loop logs it."""
     L = plant.model.layout
@@ -74,10 +81,7 @@ def _run(gap_m: float, A: ApproachParams, track_s: float, max_s: float = 20.0, d
     ast, cst, t_end = None, None, None
     x_prev = st.contact[4]
     for k in range(int(round(max_s / dt))):
-        true = true_signals(plant.model, st)
-        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
-        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
-                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        inp, sst = _sense(plant, st, sst, dt, rng)
         ref = ref_fn(st.t_s)
         if cst is None:
             if ast is None:
@@ -294,10 +298,7 @@ def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the
     st, sst, dt = plant.state0, plant.sensor_state0, plant.control_period_s
     mode, cst, ast, e_start, rows = "track", None, None, None, []
     for k in range(int(round(14.0 / dt))):
-        true = true_signals(plant.model, st)
-        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
-        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
-                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        inp, sst = _sense(plant, st, sst, dt, rng)
         ref = ref_fn(st.t_s)
         if mode == "track":
             if cst is None:
@@ -384,10 +385,7 @@ def test_a_tank_turned_away_from_the_panel_turns_back_before_the_law_takes_over(
     assert np.max(np.abs(e0[3:])) > P.M_upper[3]  # the law could not start with this orientation
     ast, cst, t_hand, rows = None, None, None, []
     for _ in range(int(round(40.0 / dt))):
-        true = true_signals(plant.model, st)
-        meas, sst = measure(true, plant.sensor_kind, plant.noise, plant.loadcells, sst, dt, rng)
-        inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body,
-                              meas.q_joints_rad, meas.qd_joints_radps, meas.f_meas_N)
+        inp, sst = _sense(plant, st, sst, dt, rng)
         ref = ref_fn(st.t_s)
         if cst is None:
             if ast is None:
