@@ -99,7 +99,6 @@ class ViewerAssets:
         self.dir = (root or cache_root()) / f"rerun-web-{_rerun_version()}-{_PATCH}"
         self.start_timeout_s = start_timeout_s
         self._lock = threading.Lock()
-        self.error = ""
 
     def have(self) -> bool:
         return all((self.dir / f).is_file() for f in VIEWER_FILES)
@@ -112,7 +111,6 @@ class ViewerAssets:
                 try:
                     self._copy()
                 except (OSError, RuntimeError) as e:
-                    self.error = str(e)
                     raise RuntimeError(f"the Rerun web viewer could not be prepared: {e}; open the recording "
                                        "with `.venv/bin/rerun FILE.rrd` instead") from None
             return self.dir
