@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import threading
 from pathlib import Path
 
 import zenoh
+
+from uvms.bus.signals import on_stop_signals
 
 __all__ = ["router_config", "open_router", "main"]
 
@@ -53,8 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+    on_stop_signals(done.set)
     with zenoh.open(conf) as session:
         print(f"uvms router {session.zid()}: listening on {json.loads(conf.get_json('listen/endpoints'))}",
               flush=True)

@@ -64,7 +64,6 @@ import collections
 import dataclasses
 import json
 import math
-import signal
 import sys
 import threading
 import time
@@ -76,6 +75,7 @@ import zenoh
 from uvms.bus.messages import EFFORT_MODES, Command, State, tup
 from uvms.bus.node import ReportingNode, reported
 from uvms.bus.session import BusConfig
+from uvms.bus.signals import on_stop_signals
 from uvms.rig.allocation import thrust_allocation, zero_thrusters
 from uvms.rig.codec import RigCodec
 from uvms.rig.config import RigConfig, load_rig_config
@@ -701,14 +701,7 @@ def run_rig(config_path: str, bus: BusConfig, *, command_timeout_s: float = DEFA
         return 2
     done = threading.Event()
 
-    def on_signal(signum, frame):  # noqa: ARG001
-        done.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            signal.signal(sig, on_signal)
-        except ValueError:  # not the main thread
-            pass
+    on_stop_signals(done.set)
     try:
         node = RigNode(cfg, bus, command_timeout_s=command_timeout_s, input_timeout_s=input_timeout_s,
                        estimator_factory=estimator_factory)

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 import sys
 import threading
 import time
@@ -59,6 +58,7 @@ from uvms.bus.messages import Truth, tup
 from uvms.bus.sensing import CameraFix, ForceSample, ImuSample, JointSample
 from uvms.bus.node import reported
 from uvms.bus.session import BusConfig, BusNode
+from uvms.bus.signals import on_stop_signals
 from uvms.rig.allocation import thrusters_to_body_wrench
 from uvms.rig.codec import RigCodec
 from uvms.rig.config import RigConfig
@@ -486,14 +486,7 @@ def run_standin(cfg: RigConfig, plant: StandinPlant, bus: BusConfig, *, truth: b
     rig = StandinRig(cfg, plant, bus, truth=truth, hold_s=hold_s, log_path=log_path,
                      answer_wait_s=answer_wait_s)
 
-    def on_signal(signum, frame):  # noqa: ARG001
-        rig.stop()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            signal.signal(sig, on_signal)
-        except ValueError:
-            pass
+    on_stop_signals(rig.stop)
     try:
         if not rig.wait_for_adapter(wait_s):
             print(f"standin-rig: nobody subscribed to the rig's topics after {wait_s:g} s; publishing anyway",

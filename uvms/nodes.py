@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from uvms.bus.session import BusConfig, BusNode
+from uvms.bus.signals import on_stop_signals
 from uvms.compose import plant_from_scenario
 from uvms.controller.kinematics import robot_description
 from uvms.controller.references import compile_reference
@@ -221,7 +222,7 @@ def run_plant(scenario, bus: BusConfig, lockstep: bool, timeout_periods: float |
 
     sched = _schedule("plant", rt_priority, cpus)
     node = plant_node(scenario, bus, lockstep, timeout_periods, max_speed)
-    _stop_on_signals(node.stop)
+    on_stop_signals(node.stop)
     try:
         if not node.wait_for_controller(timeout_s=10.0):
             print("plant: no controller after 10 s; starting anyway (the watchdog keeps the plant safe)",
@@ -251,7 +252,7 @@ def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int,
     sched = _schedule("controller", rt_priority, cpus)
     node = controller_node(scenario, bus, arm, telemetry_every, pilot_timeout_s, stale_after_s)
     done = threading.Event()
-    _stop_on_signals(done.set)
+    on_stop_signals(done.set)
     node.start()  # warms the law up first
     freeze_heap()
     try:
@@ -264,17 +265,6 @@ def run_controller(scenario, bus: BusConfig, arm: bool, telemetry_every: int,
         s = node.stats
         print(f"controller: {s.states} states answered, {s.telemetry} telemetry ({sched.describe()})", flush=True)
     return 0
-
-
-def _stop_on_signals(fn) -> None:
-    def handler(signum, frame):  # noqa: ARG001
-        fn()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            signal.signal(sig, handler)
-        except ValueError:  # not the main thread (tests)
-            pass
 
 
 def _forward_console(out, stream, started: threading.Event, seen: dict | None = None) -> None:
@@ -463,7 +453,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     procs = []
     stopping = threading.Event()
-    _stop_on_signals(stopping.set)
+    on_stop_signals(stopping.set)
     pilot = None
     demo_made = False
     say = lambda text: print(f"uvms up: {text}", file=stream, flush=True)  # noqa: E731
