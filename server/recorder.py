@@ -22,7 +22,10 @@ given them together (``rerun <name>*.rrd``) shows one recording. The Rerun SDK's
 holds memory for every chunk it has sent until it is closed (measured: 88 MB over 600 s of the
 console's series, given back at close; docs/faults.md "Soak"), and a part bounds it. Logging
 is batched: the samples and 10 Hz 3D snapshots are buffered and sent with ``send_columns`` once a
-second (one ``rr.log`` per value costs ~35 us).
+second (one ``rr.log`` per value costs ~35 us); each line keeps the samples that draw it
+faithfully (uvms/recording/series.py, shared with the offline runs), and a closed file is
+compacted by Rerun's own ``rerun rrd optimize`` (uvms/recording/optimize.py: a second's chunks
+merged). A minute of paper-sim pressing on the panel: 2.8 MB (it was 11.6 MB).
 """
 
 from __future__ import annotations
@@ -86,10 +89,9 @@ def list_recordings(directory: Path | None) -> list[dict]:
 
 
 def _time(t_s):
-    import rerun as rr
+    from uvms.recording.series import time_column
 
-    ns = np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64)
-    return rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]"))
+    return time_column(t_s)
 
 
 class _Run:
@@ -125,39 +127,14 @@ class _Run:
         self._static()
         self.write_side(active=True)
 
-    def _style(self, entity, name, color, width=1.5):
-        import rerun as rr
-
-        self.rec.log(entity, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
-
     def _static(self) -> None:
         import rerun as rr
 
-        from uvms.core.channels import CHANNEL_UNITS, effort_unit, velocity_unit
-        from uvms.recording.palette import (ARM, DARK_RED, FILTERED, GREEN, GREY, HULL, MEASURED, PANEL,
-                                            PANEL_THICKNESS_M, RED, TAB10, THRUST)
+        from uvms.recording.palette import ARM, GREEN, HULL, PANEL, PANEL_THICKNESS_M, RED, THRUST
+        from uvms.recording.series import style_series
 
         d, rec = self.recorder.console.desc, self.rec
-        st = self._style
-        st("force/f_N", "f (true)", RED, 2.0)
-        st("force/f_meas_N", "f measured", MEASURED, 1.0)
-        st("force/f_filt_N", "f filtered (controller)", FILTERED, 1.0)
-        st("force/f_d_N", "f_d (desired)", GREEN, 2.0)
-        st("force/envelope_lo", "f_d + lo_f (eq. 11)", GREY)
-        st("force/envelope_hi", "f_d + hi_f (eq. 11)", GREY)
-        st("force/f_min", "f_min", DARK_RED, 2.0)
-        st("force/f_max", "f_max", DARK_RED, 2.0)
-        for c in ("f", "y", "z", "o1", "o2", "o3"):
-            st(f"errors/{c}/e", f"e_{c} ({CHANNEL_UNITS[c]})", RED)
-            st(f"errors/{c}/lo", f"lo_{c} = -M_lower rho_{c}", GREY)
-            st(f"errors/{c}/hi", f"hi_{c} = M_upper rho_{c}", GREY)
-        for i, dof in enumerate(self.dims.dofs, start=1):
-            st(f"velocity/{i}/e", f"e_zeta_{i} {dof} ({velocity_unit(dof)})", RED)
-            st(f"velocity/{i}/lo", f"-rho_zeta_{i}", GREY)
-            st(f"velocity/{i}/hi", f"rho_zeta_{i}", GREY)
-            st(f"effort/tau_{i}", f"tau_{i} {dof} ({effort_unit(dof)})", TAB10[(i - 1) % 10])
-        for j in range(1, d.n_thrusters + 1):
-            st(f"thrusters/u_{j}", f"u_{j} (N)", TAB10[(j - 1) % 10])
+        style_series(rec, self.dims)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
         px = d.panel.x_m
         (cy, cz), (sy, sz) = d.panel.center_yz_m, d.panel.size_m
@@ -216,41 +193,31 @@ class _Run:
     def send(self, samples: list, snaps: list[tuple], texts: list[tuple]) -> None:
         import rerun as rr
 
+        from uvms.core.channels import CHANNELS
+        from uvms.recording.series import send_series
+
         rec, d = self.rec, self.recorder.console.desc
         if samples:
             t = np.array([s.t_s for s in samples])
-            idx = _time(t)
             # the samples are bus.frames.Sample (the console's join of Telemetry, Truth, State, Command)
             col = lambda k: np.array([getattr(s, k) for s in samples], dtype=np.float64)  # noqa: E731
             mat = lambda k, n: np.array([list(getattr(s, k)) + [np.nan] * (n - len(getattr(s, k)))  # noqa: E731
                                          for s in samples], dtype=np.float64).reshape(len(samples), n)
-            fd = col("f_d_N")
             e, lo, hi = mat("e", 6), mat("lo", 6), mat("hi", 6)
             nz = len(self.dims.dofs)
             ez, rz = mat("e_zeta", nz), mat("rho_zeta", nz)
             tau = mat("tau", 6 + d.n_joints)
             u = mat("u_thrust_N", d.n_thrusters)
-            sc = lambda ent, y: rec.send_columns(ent, indexes=[idx], columns=rr.Scalars.columns(scalars=y))  # noqa: E731
-            sc("force/f_N", col("f_N"))
-            sc("force/f_meas_N", col("f_meas_N"))
-            sc("force/f_filt_N", col("f_filt_N"))
-            sc("force/f_d_N", fd)
-            sc("force/envelope_lo", fd + lo[:, 0])
-            sc("force/envelope_hi", fd + hi[:, 0])
-            sc("force/f_min", np.full(len(t), d.force_min_N))
-            sc("force/f_max", np.full(len(t), d.force_max_N))
-            for k, c in enumerate(("f", "y", "z", "o1", "o2", "o3")):
-                sc(f"errors/{c}/e", e[:, k])
-                sc(f"errors/{c}/lo", lo[:, k])
-                sc(f"errors/{c}/hi", hi[:, k])
+            C = {k: col(k) for k in ("f_N", "f_meas_N", "f_filt_N", "f_d_N")}
+            for k, c in enumerate(CHANNELS):
+                C[f"e_{c}"], C[f"lo_{c}"], C[f"hi_{c}"] = e[:, k], lo[:, k], hi[:, k]
             zeta_cols = list(d.vehicle_dofs) + [6 + j for j in range(d.n_joints)]
             for i in range(nz):
-                sc(f"velocity/{i + 1}/e", ez[:, i])
-                sc(f"velocity/{i + 1}/lo", -rz[:, i])
-                sc(f"velocity/{i + 1}/hi", rz[:, i])
-                sc(f"effort/tau_{i + 1}", tau[:, zeta_cols[i]])
+                C[f"e_zeta_{i + 1}"], C[f"rho_zeta_{i + 1}"] = ez[:, i], rz[:, i]
+                C[f"tau_{i + 1}"] = tau[:, zeta_cols[i]]
             for j in range(d.n_thrusters):
-                sc(f"thrusters/u_{j + 1}", u[:, j])
+                C[f"u_thr_{j + 1}_N"] = u[:, j]
+            send_series(rec, t, C, self.dims, force_limits_N=(d.force_min_N, d.force_max_N))
             self.samples += len(samples)
             self.t_last = max(self.t_last, float(t[-1]))
         if snaps:
@@ -291,11 +258,16 @@ class _Run:
         self.write_side(active=True)
 
     def close(self) -> None:
+        from uvms.recording.optimize import optimize_rrd
+
         try:
             self.rec.flush()
         finally:
             self.rec.disconnect()
-            self.write_side(active=False)
+            try:  # a second's chunks merged: about a fifth of the bytes (recording/optimize.py)
+                optimize_rrd(self.path)
+            finally:
+                self.write_side(active=False)
 
 
 class LiveRecorder:

@@ -12,12 +12,10 @@ Points3D, Arrows3D, TextLog) has ``.columns(...)``; nothing is logged per sample
 
 Entities (timeline ``sim_time``):
 
-- ``force/f_N``, ``force/f_meas_N``, ``force/f_filt_N``, ``force/f_d_N``,
-  ``force/envelope_lo`` = f_d + lo_f and ``force/envelope_hi`` = f_d + hi_f (the eq. 11 band),
-  ``force/f_min``, ``force/f_max`` (constant lines: two rows each, first and last sample);
-- ``errors/<c>/e``, ``errors/<c>/lo``, ``errors/<c>/hi`` for c in f, y, z, o1, o2, o3;
-- ``velocity/<i>/e``, ``velocity/<i>/lo`` (-rho_zeta_i), ``velocity/<i>/hi`` (rho_zeta_i), i = 1..n;
-- ``effort/tau_<i>``, ``thrusters/u_<j>``;
+- the time series ``force/...``, ``errors/<c>/...``, ``velocity/<i>/...``, ``effort/tau_<i>``,
+  ``thrusters/u_<j>``, shared with the live recordings: uvms/recording/series.py, which also says
+  which samples each line keeps (the first level within 0.1 % at every control sample; a 60 s
+  paper-sim run at 1 kHz takes 4.5 MB instead of 90);
 - ``world/...`` (3D, at the snapshot times): ``panel`` (static box at x = panel_x_m),
   ``desired_path`` (static), ``vehicle`` (Transform3D: translation and quaternion) with
   ``vehicle/hull`` (static box) and ``vehicle/thrusters`` (arrows in the hull frame, length
@@ -39,14 +37,15 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from uvms.core.channels import CHANNEL_UNITS, CHANNELS, effort_unit, velocity_unit
 from uvms.recording.blueprint import RunDims, build_blueprint
+from uvms.recording.palette import (ARM, FORCE_ARROW_AT_MAX_M, GREEN, HULL, PANEL, PANEL_THICKNESS_M, RED,
+                                    THRUST, THRUST_ARROW_HULL_FRACTION, TIMELINE)
 from uvms.recording.robot import RobotModel
-from uvms.recording.palette import (ARM, DARK_RED, FILTERED, FORCE_ARROW_AT_MAX_M, GREEN, GREY, HULL,
-                                    MEASURED, PANEL, PANEL_THICKNESS_M, RED, TAB10, THRUST,
-                                    THRUST_ARROW_HULL_FRACTION, TIMELINE)
+from uvms.recording.series import send_series, style_series
+from uvms.recording.series import time_column as _time
 from uvms.report import run_dims
 from uvms.rundata import RunData
+
 
 def write_recording(run: RunData, path: Path, application_id: str = "uvms") -> Path:
     """Write ``run`` as a Rerun recording (with its blueprint) to ``path``; returns the path."""
@@ -75,61 +74,14 @@ def write_recording(run: RunData, path: Path, application_id: str = "uvms") -> P
 # --------------------------------------------------------------------------------------------
 
 
-def _time(t_s) -> rr.TimeColumn:
-    """The ``sim_time`` column. Seconds are rounded to integer nanoseconds here: rerun truncates a
-    float (1.001 s would become 1_000_999_999 ns), which would misalign equal sample times."""
-    ns = np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64)
-    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
-
-
-def _style(rec: rr.RecordingStream, entity: str, name: str, color, width: float = 1.5) -> None:
-    rec.log(entity, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
-
-
-def _series(rec, entity: str, index, y, name: str, color, width: float = 1.5) -> None:
-    _style(rec, entity, name, color, width)
-    rec.send_columns(entity, indexes=[index],
-                     columns=rr.Scalars.columns(scalars=np.asarray(y, dtype=np.float64)))
-
-
 def _send_series(rec: rr.RecordingStream, run: RunData, dims: RunDims) -> None:
     C = run.columns
-    t = np.asarray(C["t_s"], dtype=np.float64)
-    idx = _time(t)
-    col = lambda k: np.asarray(C[k], dtype=np.float64)  # noqa: E731
-
-    fd = col("f_d_N")
-    _series(rec, "force/f_N", idx, col("f_N"), "f (true)", RED, 2.0)
-    if "f_meas_N" in C:
-        _series(rec, "force/f_meas_N", idx, col("f_meas_N"), "f measured", MEASURED, 1.0)
-    if "f_filt_N" in C and np.isfinite(col("f_filt_N")).any():
-        _series(rec, "force/f_filt_N", idx, col("f_filt_N"), "f filtered (controller)", FILTERED, 1.0)
-    _series(rec, "force/f_d_N", idx, fd, "f_d (desired)", GREEN, 2.0)
-    _series(rec, "force/envelope_lo", idx, fd + col("lo_f"), "f_d + lo_f (eq. 11)", GREY)
-    _series(rec, "force/envelope_hi", idx, fd + col("hi_f"), "f_d + hi_f (eq. 11)", GREY)
-    ends = _time([t[0], t[-1]])
-    for key, name in (("force_min_N", "f_min"), ("force_max_N", "f_max")):
-        v = run.envelope.get(key)
-        if v is not None and np.isfinite(v):
-            _series(rec, f"force/{name}", ends, [float(v), float(v)], name, DARK_RED, 2.0)
-
-    for c in CHANNELS:
-        u = CHANNEL_UNITS[c]
-        _series(rec, f"errors/{c}/e", idx, col(f"e_{c}"), f"e_{c} ({u})", RED)
-        _series(rec, f"errors/{c}/lo", idx, col(f"lo_{c}"), f"lo_{c} = -M_lower rho_{c}", GREY)
-        _series(rec, f"errors/{c}/hi", idx, col(f"hi_{c}"), f"hi_{c} = M_upper rho_{c}", GREY)
-
-    for i, dof in enumerate(dims.dofs, start=1):
-        rho = col(f"rho_zeta_{i}")
-        _series(rec, f"velocity/{i}/e", idx, col(f"e_zeta_{i}"),
-                f"e_zeta_{i} {dof} ({velocity_unit(dof)})", RED)
-        _series(rec, f"velocity/{i}/lo", idx, -rho, f"-rho_zeta_{i}", GREY)
-        _series(rec, f"velocity/{i}/hi", idx, rho, f"rho_zeta_{i}", GREY)
-        _series(rec, f"effort/tau_{i}", idx, col(f"tau_{i}"), f"tau_{i} {dof} ({effort_unit(dof)})",
-                TAB10[(i - 1) % 10])
-
-    for j in range(1, dims.n_thrusters + 1):
-        _series(rec, f"thrusters/u_{j}", idx, col(f"u_thr_{j}_N"), f"u_{j} (N)", TAB10[(j - 1) % 10])
+    lines = [k for k in ("f_meas_N", "f_filt_N") if k in C and np.isfinite(np.asarray(C[k], float)).any()]
+    cols = {k: v for k, v in C.items() if k not in ("f_meas_N", "f_filt_N") or k in lines}
+    limits = tuple(run.envelope.get(k) for k in ("force_min_N", "force_max_N"))
+    style_series(rec, dims, force_lines=lines,
+                 limits=any(v is not None and np.isfinite(v) for v in limits))
+    send_series(rec, np.asarray(C["t_s"], dtype=np.float64), cols, dims, force_limits_N=limits)
 
 
 # --------------------------------------------------------------------------------------------

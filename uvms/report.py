@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from uvms.core.channels import CHANNEL_TITLES, CHANNEL_UNITS, CHANNELS, dof_names, effort_unit, velocity_unit
+from uvms.core.decimate import minmax_indices, stride_indices
 from uvms.recording.blueprint import RunDims
 from uvms.rundata import RunData
 
@@ -203,37 +204,6 @@ def main_report(run_dir: Path) -> list[Path]:
 
 
 # --------------------------------------------------------------------------------------------
-# decimation
-# --------------------------------------------------------------------------------------------
-
-
-def minmax_indices(y: np.ndarray, max_points: int = MAX_POINTS) -> np.ndarray:
-    """Sorted sample indices keeping each bucket's min and max (and the first and last sample):
-    at most ``max_points`` (+2) of them, so a plotted line keeps every excursion."""
-    y = np.asarray(y, float)
-    n = y.shape[0]
-    if n <= max_points:
-        return np.arange(n)
-    b = math.ceil(n / (max_points // 2))
-    m = (n // b) * b
-    Y = y[:m].reshape(-1, b)
-    nan = np.isnan(Y)
-    imin = np.argmin(np.where(nan, np.inf, Y), axis=1)
-    imax = np.argmax(np.where(nan, -np.inf, Y), axis=1)
-    base = np.arange(Y.shape[0]) * b
-    idx = np.concatenate([[0], base + imin, base + imax, np.arange(m, n, b), [n - 1]])
-    return np.unique(idx)
-
-
-def stride_indices(n: int, max_points: int = MAX_POINTS) -> np.ndarray:
-    """Every k-th index (and the last) so that at most ``max_points`` remain: for smooth bands."""
-    if n <= max_points:
-        return np.arange(n)
-    step = math.ceil(n / max_points)
-    return np.unique(np.r_[np.arange(0, n, step), n - 1])
-
-
-# --------------------------------------------------------------------------------------------
 # drawing
 # --------------------------------------------------------------------------------------------
 
@@ -259,7 +229,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _line(ax, t, y, **kw):
-    i = minmax_indices(y)
+    i = minmax_indices(y, MAX_POINTS)
     return ax.plot(t[i], np.asarray(y, float)[i], **kw)
 
 

@@ -6,6 +6,7 @@ docs/faults.md "Soak" has the figures. Memory is measured by ``uvms soak``, not 
 from __future__ import annotations
 
 import json
+import math
 import types
 
 import numpy as np
@@ -40,7 +41,9 @@ class _Console:
 
 def _sample(d, t):
     nz = len(d.dofs)
-    return types.SimpleNamespace(t_s=t, f_N=3.0 + t, f_meas_N=3.0, f_filt_N=3.0, f_d_N=3.0, e=(0.01,) * 6,
+    # a force that jumps at every sample (as noise does): the recording keeps each one
+    jump = math.sin(round(t * 1e3) * 12.9898) * 43758.5453 % 1.0
+    return types.SimpleNamespace(t_s=t, f_N=3.0 + jump, f_meas_N=3.0, f_filt_N=3.0, f_d_N=3.0, e=(0.01,) * 6,
                                  lo=(-1.0,) * 6, hi=(1.0,) * 6, e_zeta=(0.0,) * nz, rho_zeta=(1.0,) * nz,
                                  tau=(0.1,) * (6 + d.n_joints), u_thrust_N=(0.2,) * d.n_thrusters)
 
@@ -68,14 +71,18 @@ def test_a_long_run_is_written_in_closed_parts_of_one_recording(tmp_path):
     assert all("part*.rrd" in s["open_with"] for s in sides)
     assert sum(s["samples"] for s in sides) == 5000
     # together the parts hold every sample once, on one recording id, each part a readable file
+    # each closed part was compacted (recording/optimize.py): its flushes' chunks of a line merged
     t_all = []
     for r in items:
         reader = rr.chunk.RrdReader(tmp_path / r["name"])
         assert [x.recording_id for x in reader.recordings()] == [sides[0]["recording_id"]]
+        chunks = 0
         for ch in reader.stream():
             batch = ch.to_record_batch()
             if ch.entity_path == "/force/f_N" and "sim_time" in batch.schema.names:  # (not the static style)
                 t_all += batch.column("sim_time").to_pylist()
+                chunks += 1
+        assert chunks <= 1, (r["name"], chunks)  # not one per flush (0.5 s)
     t_ns = np.sort(np.array([np.timedelta64(t, "ns").astype(np.int64) if not isinstance(t, int) else t
                              for t in t_all], dtype=np.int64))
     assert len(t_ns) == 5000 and np.all(np.diff(t_ns) > 0)

@@ -8,7 +8,6 @@ is not installed, so these tests read chunks directly.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import rerun as rr
 from test_report import BREACH_T_S, synthetic_run, write_run_dir
 
 from uvms.record import FORCE_ARROW_AT_MAX_M, TIMELINE, write_recording
+from uvms.recording.series import RANGE_TOL, REL_TOL, SECOND_LEVEL_BUCKET_S
 from uvms.report import load_run_dir
 from uvms.rundata import CHANNELS, RunData
 
@@ -85,10 +85,36 @@ def rrd(rrd_path) -> Rrd:
 # --------------------------------------------------------------------------------------------
 
 
-def test_the_file_exists_and_is_not_trivial(run, rrd_path):
+def test_the_file_exists_and_noise_is_kept_sample_for_sample(run, rrd, rrd_path):
+    """The measured force's noise (5 %) is far above the drawing tolerance (0.1 %): every sample
+    is kept, so the file holds at least those 20,001 float64 values."""
     assert rrd_path.is_file()
-    # ~75 series of 20,001 float64 samples; far more than a header or a few rows
-    assert rrd_path.stat().st_size > 40 * run.n_samples * 8
+    assert rrd.rows("/force/f_meas_N") == run.n_samples
+    assert rrd_path.stat().st_size > run.n_samples * 8
+
+
+def _drawn(rrd: Rrd, entity: str, run: RunData, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the sample indices kept for ``entity``, the line through them at every sample time); the
+    kept times are sample times and the kept values are the samples', exactly."""
+    t_ns, v = rrd.scalars(entity)
+    t_all = np.round(run.columns["t_s"] * 1e9).astype(np.int64)
+    k = np.searchsorted(t_all, t_ns)
+    assert np.array_equal(t_all[np.minimum(k, t_all.size - 1)], t_ns), entity
+    np.testing.assert_array_equal(v, y[k], err_msg=entity)
+    assert k[0] == 0 and k[-1] == t_all.size - 1, entity
+    return k, np.interp(np.arange(t_all.size), k, v)
+
+
+def _assert_within(entity: str, line: np.ndarray, y: np.ndarray, scale: float) -> None:
+    tol = REL_TOL * np.abs(y) + RANGE_TOL * scale
+    fin = np.isfinite(y)
+    worst = np.max(np.abs(line - y)[fin] / tol[fin])
+    assert worst <= 1.0 + 1e-9, f"{entity}: {worst:.3f} x its tolerance"
+
+
+def _ptp(*ys) -> float:
+    v = np.concatenate(ys)
+    return float(np.ptp(v[np.isfinite(v)]))
 
 
 def test_one_recording_and_one_blueprint_for_the_application(rrd):
@@ -125,45 +151,82 @@ def test_every_expected_entity_is_there(rrd):
     assert "/velocity/11/e" not in rrd.entities and "/thrusters/u_9" not in rrd.entities
 
 
-def test_force_has_exactly_one_row_per_sample_with_the_values_sent(run, rrd):
-    assert rrd.rows("/force/f_N") == run.n_samples == 20_001
-    t_ns, f = rrd.scalars("/force/f_N")
-    np.testing.assert_array_equal(t_ns, np.round(run.columns["t_s"] * 1e9).astype(np.int64))
-    for i in (0, 1, 777, 12_000, 20_000):
-        assert f[i] == run.columns["f_N"][i]          # float64 all the way: exact
-    np.testing.assert_array_equal(f, run.columns["f_N"])
-
-
-def test_every_time_series_has_one_row_per_sample(run, rrd):
+def test_every_time_series_is_drawn_from_its_own_samples(run, rrd):
     series = [e for e in rrd.temporal if e.split("/")[1] in ("force", "errors", "velocity", "effort",
                                                             "thrusters")]
     assert len(series) == 6 + 18 + 30 + 10 + 8 + 2
     for e in series:
-        n = 2 if e in ("/force/f_min", "/force/f_max") else run.n_samples
-        assert rrd.rows(e) == n, e
+        assert 2 <= rrd.rows(e) <= run.n_samples, e
         assert rrd.temporal[e][0].schema.field(TIMELINE).type == pa.duration("ns"), e
 
 
-def test_envelopes_are_the_eq11_bounds(run, rrd):
+def test_force_and_errors_are_within_their_tolerance_at_every_control_sample(run, rrd):
+    """The first level (eq. 11): the line drawn through the kept samples is within 0.1 % of the
+    value plus 0.01 % of its plot's range of *every* 1 kHz sample; the smooth envelopes need a
+    small fraction of the samples to be that exact."""
     C = run.columns
-    np.testing.assert_array_equal(rrd.scalars("/force/envelope_lo")[1], C["f_d_N"] + C["lo_f"])
-    np.testing.assert_array_equal(rrd.scalars("/force/envelope_hi")[1], C["f_d_N"] + C["hi_f"])
-    for c in ("z", "o2"):
-        np.testing.assert_array_equal(rrd.scalars(f"/errors/{c}/e")[1], C[f"e_{c}"])
-        np.testing.assert_array_equal(rrd.scalars(f"/errors/{c}/lo")[1], C[f"lo_{c}"])
-        np.testing.assert_array_equal(rrd.scalars(f"/errors/{c}/hi")[1], C[f"hi_{c}"])
-    np.testing.assert_array_equal(rrd.scalars("/velocity/7/lo")[1], -C["rho_zeta_7"])
-    np.testing.assert_array_equal(rrd.scalars("/velocity/7/hi")[1], C["rho_zeta_7"])
-    np.testing.assert_array_equal(rrd.scalars("/velocity/7/e")[1], C["e_zeta_7"])
-    np.testing.assert_array_equal(rrd.scalars("/effort/tau_3")[1], C["tau_3"])
-    np.testing.assert_array_equal(rrd.scalars("/thrusters/u_8")[1], C["u_thr_8_N"])
+    fd = C["f_d_N"]
+    force = {"/force/f_N": C["f_N"], "/force/f_d_N": fd, "/force/envelope_lo": fd + C["lo_f"],
+             "/force/envelope_hi": fd + C["hi_f"], "/force/f_meas_N": C["f_meas_N"],
+             "/force/f_filt_N": C["f_filt_N"]}
+    R = _ptp(*force.values())
+    for entity, y in force.items():
+        _assert_within(entity, _drawn(rrd, entity, run, y)[1], y, R)
+    for c in CHANNELS:
+        e, lo, hi = C[f"e_{c}"], C[f"lo_{c}"], C[f"hi_{c}"]
+        R = _ptp(e, lo, hi)
+        for k, y in (("e", e), ("lo", lo), ("hi", hi)):
+            _assert_within(f"/errors/{c}/{k}", _drawn(rrd, f"/errors/{c}/{k}", run, y)[1], y, R)
+        assert rrd.rows(f"/errors/{c}/hi") < run.n_samples / 20, c
+
+
+def test_the_breach_is_drawn_sample_for_sample(run, rrd):
+    """e_z above hi_z for 20 ms at 12 s (the synthetic breach): the drawn e_z is above the drawn
+    hi_z at each of those 20 samples, and below it just before and after."""
+    C = run.columns
+    _, e = _drawn(rrd, "/errors/z/e", run, C["e_z"])
+    _, hi = _drawn(rrd, "/errors/z/hi", run, C["hi_z"])
+    t = run.columns["t_s"]
+    w = (t >= BREACH_T_S) & (t < BREACH_T_S + 0.02)
+    assert w.sum() == 20 and np.all(e[w] > hi[w])
+    i0, i1 = np.flatnonzero(w)[[0, -1]]
+    assert e[i0 - 1] < hi[i0 - 1] and e[i1 + 1] < hi[i1 + 1]
+
+
+def test_second_level_lines_keep_every_excursion_with_at_most_two_samples_per_bucket(tmp_path):
+    """Velocity errors, efforts and thrust (eq. 20 and what it commands): a noisy line keeps
+    each 100 ms bucket's min and max, so a one-sample spike survives; a smooth one is drawn within
+    the tolerance from fewer samples."""
+    run = synthetic_run(duration_s=4.0, breach=False)
+    C = run.columns
+    C["tau_3"][2345] = 50.0
+    C["e_zeta_7"][1234] = -2.0
+    C["u_thr_8_N"] = 20.0 * np.sin(0.3 * C["t_s"])   # a slow sine
+    rrd = Rrd(write_recording(run, tmp_path / "spikes.rrd"))
+    n = run.n_samples
+    k, line = _drawn(rrd, "/effort/tau_3", run, C["tau_3"])
+    assert 2345 in k and line[2345] == 50.0
+    b = round(SECOND_LEVEL_BUCKET_S * 1000)  # samples per bucket at 1 kHz
+    assert b == 100 and rrd.rows("/effort/tau_3") <= 2 * -(-n // b) + 2
+    k, _ = _drawn(rrd, "/velocity/7/e", run, C["e_zeta_7"])
+    assert 1234 in k
+    _, line = _drawn(rrd, "/thrusters/u_8", run, C["u_thr_8_N"])
+    _assert_within("/thrusters/u_8", line, C["u_thr_8_N"], _ptp(C["u_thr_8_N"]))
+    assert rrd.rows("/thrusters/u_8") < n / 5
+    rho = C["rho_zeta_7"]
+    R = _ptp(C["e_zeta_7"], rho, -rho)
+    _assert_within("/velocity/7/hi", _drawn(rrd, "/velocity/7/hi", run, rho)[1], rho, R)
+    _assert_within("/velocity/7/lo", _drawn(rrd, "/velocity/7/lo", run, -rho)[1], -rho, R)
+
+
+def test_the_force_limits_are_constant_lines(rrd):
     t_ns, fmin = rrd.scalars("/force/f_min")
     assert list(fmin) == [0.1, 0.1] and list(t_ns) == [0, 20_000_000_000]
     assert list(rrd.scalars("/force/f_max")[1]) == [5.0, 5.0]
 
 
 def test_series_are_named_and_coloured(rrd):
-    from uvms.record import DARK_RED, GREEN, GREY, RED
+    from uvms.recording.palette import DARK_RED, GREEN, GREY, RED
 
     def style(e):
         return rrd.static_value(e, "SeriesLines:names"), rrd.static_value(e, "SeriesLines:colors")
@@ -274,7 +337,7 @@ def test_each_run_gets_its_own_stream_and_file(tmp_path):
     b = write_recording(synthetic_run(duration_s=2.0), tmp_path / "b.rrd")
     assert rr.get_global_data_recording() is None and rr.get_thread_local_data_recording() is None
     ra, rb = Rrd(a), Rrd(b)
-    assert ra.rows("/force/f_N") == 1001 and rb.rows("/force/f_N") == 2001
+    assert ra.rows("/force/f_meas_N") == 1001 and rb.rows("/force/f_meas_N") == 2001
     assert ra.reader.recordings()[0].recording_id != rb.reader.recordings()[0].recording_id
 
 
@@ -282,14 +345,14 @@ def test_a_run_without_snapshots_records_its_series(run, tmp_path):
     """A RunData rebuilt from a run directory (no 3D, no geometry) still records."""
     back = load_run_dir(write_run_dir(synthetic_run(duration_s=2.0), tmp_path / "d"))
     rrd = Rrd(write_recording(back, tmp_path / "d" / "run.rrd"))
-    assert rrd.rows("/force/f_N") == 2001
+    assert rrd.rows("/force/f_meas_N") == 2001
     assert not any(e.startswith("/world/") for e in rrd.temporal)
 
 
-def test_a_60s_run_records_in_about_a_second(tmp_path):
+def test_a_60s_run_at_1_kHz_fits_in_10_MB(tmp_path):
+    """The goal of a 60 s offline run's recording (docs/console.md, Recordings): at most 10 MB,
+    with its noisy measured force kept sample for sample (the synthetic run's 3D at 50 Hz)."""
     long = synthetic_run(duration_s=60.0)
-    t0 = time.perf_counter()
     p = write_recording(long, tmp_path / "long.rrd")
-    wall = time.perf_counter() - t0
-    assert Rrd(p).rows("/force/f_N") == 60_001
-    assert wall < 5.0   # ~0.5 s here (batched); per-sample rr.log would take ~150 s
+    assert Rrd(p).rows("/force/f_meas_N") == 60_001
+    assert p.stat().st_size <= 10e6, p.stat().st_size

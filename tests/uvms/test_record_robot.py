@@ -87,5 +87,6 @@ def test_the_joints_move_with_the_runs_joint_angles(run, rrd):
 
 def test_the_model_costs_little_in_the_file(paths, run):
     robot, bare = (p.stat().st_size for p in paths)
-    # the geometry once, and per joint and snapshot its frames, translation and rotation: a few per cent
-    assert robot - bare < 0.1 * bare, (robot, bare)
+    # the geometry once (about 130 kB), and per joint and snapshot its frames, translation and
+    # rotation (about 2 kB per second at 50 snapshots per second)
+    assert robot - bare < 200e3, (robot, bare)

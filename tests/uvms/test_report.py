@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from uvms.core.decimate import minmax_indices, stride_indices
 from uvms.report import (DPI, FIGSIZE, breaches, dof_names, fig7_size, load_run_dir, main_report,
-                         minmax_indices, run_dims, stride_indices, write_report)
+                         run_dims, write_report)
 from uvms.rundata import CHANNELS, RunData, column_names
 
 FIGURES = ["fig4_path.png", "fig5_force.png", "fig6_errors.png", "fig7_velocity.png", "overview.png"]
