@@ -93,9 +93,27 @@ def test_a_recording_opens_in_the_viewer_served_by_the_console(system):
             path = ARTIFACTS / "review.png"
             view.screenshot(path=str(path), timeout=90_000)
             if os.environ.get("UVMS_DOCS_SCREENSHOT"):
+                # for the docs, the recording drawn: wait until its green lines (f_d, the desired
+                # path) are on screen; software WebGL draws the first frame late
                 import shutil
                 from pathlib import Path
 
+                deadline = time.monotonic() + 10 * CEILING_S
+                while _green_pixels(path) < 200 and time.monotonic() < deadline:
+                    view.wait_for_timeout(5000)
+                    view.screenshot(path=str(path), timeout=90_000)
+                assert _green_pixels(path) >= 200, "the viewer drew no recording"
                 shutil.copy(path, Path(__file__).resolve().parents[2] / "docs" / "console-review.png")
         finally:
             b.close()
+
+
+def _green_pixels(png) -> int:
+    """Pixels of a screenshot within 30 of the recordings' GREEN in every channel."""
+    import numpy as np
+    from matplotlib.image import imread
+
+    from uvms.recording.palette import GREEN
+
+    rgb = imread(str(png))[..., :3] * 255.0
+    return int(np.sum(np.all(np.abs(rgb - np.array(GREEN)) < 30, axis=-1)))
