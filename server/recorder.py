@@ -88,12 +88,6 @@ def list_recordings(directory: Path | None) -> list[dict]:
 # the live recorder
 
 
-def _time(t_s):
-    from uvms.recording.series import time_column
-
-    return time_column(t_s)
-
-
 class _Run:
     """One open recording."""
 
@@ -195,6 +189,7 @@ class _Run:
 
         from uvms.core.channels import CHANNELS
         from uvms.recording.series import send_series
+        from uvms.recording.series import time_column as _time
 
         rec, d = self.rec, self.recorder.console.desc
         if samples:

@@ -39,7 +39,7 @@ import rerun as rr
 
 from uvms.recording.blueprint import RunDims, build_blueprint
 from uvms.recording.palette import (ARM, FORCE_ARROW_AT_MAX_M, GREEN, HULL, PANEL, PANEL_THICKNESS_M, RED,
-                                    THRUST, THRUST_ARROW_HULL_FRACTION, TIMELINE)
+                                    THRUST, THRUST_ARROW_HULL_FRACTION)
 from uvms.recording.robot import RobotModel
 from uvms.recording.series import send_series, style_series
 from uvms.recording.series import time_column as _time

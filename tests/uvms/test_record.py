@@ -16,7 +16,8 @@ import pytest
 import rerun as rr
 from test_report import BREACH_T_S, synthetic_run, write_run_dir
 
-from uvms.record import FORCE_ARROW_AT_MAX_M, TIMELINE, write_recording
+from uvms.record import FORCE_ARROW_AT_MAX_M, write_recording
+from uvms.recording.palette import TIMELINE
 from uvms.recording.series import RANGE_TOL, REL_TOL, SECOND_LEVEL_BUCKET_S
 from uvms.report import load_run_dir
 from uvms.rundata import CHANNELS, RunData
