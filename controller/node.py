@@ -118,11 +118,17 @@ def _check_pilot_timeout(value: float, what: str) -> float:
     return float(value)
 
 
+#: s after an answer within which the same State again is a repeat (the plant resends every
+#: sim/node.py RESEND_S while waiting; a restarted plant's first State comes much later)
+REPEAT_S = 10.0
+
+
 @dataclass
 class ControllerNodeStats:
     states: int = 0
     commands: int = 0
     telemetry: int = 0
+    repeats: int = 0  #: States the plant sent again, answered with the Command already sent
     events: list = None  # type: ignore[assignment]
 
     def __post_init__(self):
@@ -175,6 +181,9 @@ class ControllerNode:
         self._stale = False
         self._rate_hz = 0.0
         self._inbox: queue.Queue = queue.Queue(maxsize=1)
+        # (State, its Command, wall s): a plant sends an unanswered State again (sim/node.py
+        # RESEND_S); the repeat gets the same Command, the law does not step twice on one sample
+        self._answered: tuple[State, Command, float] | None = None
         self._stop = threading.Event()
         # events, bad-message and liveliness reports: the node base's (bus/node.py)
         self.node = ReportingNode(bus, source="controller", log=self.stats.events)
@@ -420,11 +429,16 @@ class ControllerNode:
                 dt = now - last_wall
                 if dt > 0:
                     self._rate_hz = 0.95 * self._rate_hz + 0.05 / dt if self._rate_hz else 1.0 / dt
-            last_wall = now
             self._last_state_wall = now
             if self._stale:
                 self._stale = False
                 self.event("watchdog", "info", "state stream back", msg.t_s)
+            done = self._answered
+            if done is not None and now - done[2] < REPEAT_S and msg == done[0]:
+                self.pub_cmd.put(done[1])  # a repeat: the answer already given, the law untouched
+                self.stats.repeats += 1
+                continue
+            last_wall = now
             try:
                 self._answer(msg)
             except Exception as exc:  # never die silently: say it, keep serving
@@ -500,9 +514,8 @@ class ControllerNode:
             tau = np.zeros(len(tau))
         mode = ("estop" if state == "estop" else "disarmed" if state == "disarmed" else
                 "breach-safe" if tel.mode != "tracking" else "tracking")
-        self.pub_cmd.put(Command(robot=self.node.robot, t_s=inp.t_s, seq=self.pub_cmd.next_seq(),
-                                 tau=tup(tau), state_seq=msg.seq, step=msg.step, mode=mode,
-                                 armed=allowed))
+        self._send(msg, Command(robot=self.node.robot, t_s=inp.t_s, seq=self.pub_cmd.next_seq(),
+                                tau=tup(tau), state_seq=msg.seq, step=msg.step, mode=mode, armed=allowed))
         self.stats.states += 1
         self.stats.commands += 1
         if msg.step % self.telemetry_every == 0:
@@ -517,6 +530,11 @@ class ControllerNode:
                 loop_rate_hz=float(self._rate_hz), sample=msg.step))
             self.stats.telemetry += 1
 
+    def _send(self, msg: State, cmd: Command) -> None:
+        """Publish the Command answering ``msg``, kept to answer a repeat of it."""
+        self._answered = (msg, cmd, time.monotonic())
+        self.pub_cmd.put(cmd)
+
     def _answer_approach(self, msg: State, tau, atel, state: str, allowed: bool, P, ref) -> None:
         """The Command (mode "approach" while approaching, "hold" while holding) and Telemetry of an
         approach or hold step: its errors against the reference, the law's start window (rho = 1)
@@ -525,8 +543,8 @@ class ControllerNode:
         if not np.all(np.isfinite(tau)):
             tau = np.zeros(len(tau))
         mode = state if state in ("approach", "hold") else "estop" if state == "estop" else "disarmed"
-        self.pub_cmd.put(Command(robot=self.node.robot, t_s=msg.t_s, seq=self.pub_cmd.next_seq(), tau=tup(tau),
-                                 state_seq=msg.seq, step=msg.step, mode=mode, armed=allowed))
+        self._send(msg, Command(robot=self.node.robot, t_s=msg.t_s, seq=self.pub_cmd.next_seq(), tau=tup(tau),
+                                state_seq=msg.seq, step=msg.step, mode=mode, armed=allowed))
         self.stats.states += 1
         self.stats.commands += 1
         if msg.step % self.telemetry_every == 0:

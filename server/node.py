@@ -413,14 +413,18 @@ class ConsoleBus:
                        if peers == 0 and others and not state_ok and not tel_ok else None)
         ctl_alive = node.is_alive("controller")
         plant_alive = node.is_alive("plant") or node.is_alive("rig")
+        # the plant's token went away (seen before): the plant is lost, whatever it last sent
+        plant_gone = not plant_alive and bool({"plant", "rig"} & self._seen_alive)
         ctl = None
         # the plant published a State the controller has not answered (in lockstep the plant then
-        # waits: its silence is the controller's)
+        # waits: its silence is the controller's). Not when the plant's token is gone: a plant frozen
+        # mid-send may have given its last state to the console and not to the controller (one link
+        # per peer), and that unanswered state is the plant's doing
         st, cmd = self.state, self.command
-        unanswered = st is not None and cmd is not None and cmd.step < st.step
+        unanswered = st is not None and cmd is not None and cmd.step < st.step and not plant_gone
         # the plant's last state waits for its command (a starting controller warms up; lockstep waits
         # at every sample): the plant's silence is then the controller's to explain, not the plant's
-        waiting = st is not None and (cmd is None or cmd.step < st.step)
+        waiting = st is not None and (cmd is None or cmd.step < st.step) and not plant_gone
         # judged once it has answered (a starting controller warms its law up first)
         if "controller" not in self._stopped and tel_age is not None:
             if not tel_ok and unanswered and ctl_alive:

@@ -4,7 +4,10 @@ At each control sample k the node samples the sensors, publishes ``State`` (step
 ``Truth``, takes the controller's ``Command`` and integrates the plant over one control period.
 
 - **lockstep**: it waits for the command that answers step k before stepping (deterministic:
-  the time series equals ``uvms run`` for the same scenario and seed);
+  the time series equals ``uvms run`` for the same scenario and seed). While it waits it sends
+  the unanswered State again every ``RESEND_S`` (0.5 s): a State lost on its way (a plant frozen
+  mid-send gives it to one peer, not to the controller) costs half a second, not the timeout;
+  the controller answers a repeat with the Command it already sent (controller/node.py);
 - **real time**: it is paced by the wall clock and applies the latest command.
 
 Both wait up to ``FIRST_ANSWER_S`` (120 s) for the answer to the first state (a starting controller
@@ -65,6 +68,11 @@ FIRST_ANSWER_S = 120.0
 #: s of one wait for a command: a wait that returns much later than asked means this process was
 #: stopped or starved, and that time is added back to the controller's allowance
 WAIT_CHUNK_S = 0.25
+#: s (of this process's own waiting) before the State still unanswered is sent again, the same
+#: message: a State can be lost on its way (a plant frozen mid-send gave it to one peer and not to
+#: the controller, whose link then closed), and lockstep would otherwise wait out its timeout. The
+#: controller answers a repeat with the Command it already sent (controller/node.py)
+RESEND_S = 0.5
 #: the Command modes whose (armed) effort the plant applies: the law, its safe behaviour, the
 #: approach, the hold (bus/messages.py)
 USABLE_MODES = EFFORT_MODES
@@ -105,6 +113,7 @@ class PlantNodeStats:
     stale_commands: int = 0  #: samples with no fresh command (beyond the timeout): safe
     late_commands: int = 0  #: samples whose command was late (LATE_PERIODS) but within the timeout
     lockstep_timeouts: int = 0
+    resent_states: int = 0  #: States sent again while their answer was awaited (RESEND_S)
     link_lost: int = 0  #: States the link faults kept from the controller (lost, or nothing newer yet)
     deadline_misses: int = 0
     worst_late_s: float = 0.0  #: s, the largest deadline miss
@@ -159,6 +168,7 @@ class PlantNode:
         self._new_plan = None  # (plan, what to say now, the live faults' ends) for the loop to take
         self._live_marks: list = []  # (time, text) of the live faults' ends still to say
         self._link_last_t = -np.inf  # the newest state time the controller was sent
+        self._last_sent: State | None = None  # the last State published (sent again while unanswered)
         # events, bad-message and liveliness reports: the node base's (bus/node.py)
         self.node = ReportingNode(bus, source="plant", clock=lambda: self._t, log=self.stats.events)
         n = self.node
@@ -289,7 +299,8 @@ class PlantNode:
         sent = None
         if msg is not None:
             self._link_last_t = msg.t_s
-            self.pub_state.put(msgspec.structs.replace(msg, seq=self.pub_state.next_seq()))
+            self._last_sent = msgspec.structs.replace(msg, seq=self.pub_state.next_seq())
+            self.pub_state.put(self._last_sent)
             sent = msg.step
         e = self.true_errors(st) if self.true_errors is not None else np.zeros(6)
         vc, _ = current_world(st.t_s, self.setup.current, st.current)
@@ -316,6 +327,7 @@ class PlantNode:
         # the first answer may take a starting controller's compile and warm-up (tens of seconds on a
         # fresh clone of a busy machine); nothing steps meanwhile, so waiting is safe
         deadline = time.monotonic() + (FIRST_ANSWER_S if k == 0 else self.lockstep_timeout_s)
+        resend = time.monotonic() + RESEND_S
         with self._cmd_cv:
             if self.lockstep or k == 0:  # real time too waits for the very first answer
                 while not self._stop.is_set() and (self._cmd is None or self._cmd.step < want):
@@ -324,13 +336,24 @@ class PlantNode:
                     if left <= 0:
                         self.stats.lockstep_timeouts += 1
                         break
-                    chunk = min(left, WAIT_CHUNK_S)
+                    chunk = min(left, WAIT_CHUNK_S, max(resend - now, 1e-3))
                     self._cmd_cv.wait(chunk)
                     # time this process did not run (stopped, starved) is not the controller's:
                     # a plant resumed after a stall does not time out its answer at once
                     overslept = time.monotonic() - now - chunk
                     if overslept > WAIT_CHUNK_S:
                         deadline += overslept
+                        resend += overslept
+                    last = self._last_sent
+                    if (time.monotonic() >= resend and last is not None and last.step == want
+                            and (self._cmd is None or self._cmd.step < want)):
+                        resend = time.monotonic() + RESEND_S
+                        self.stats.resent_states += 1
+                        self._cmd_cv.release()  # never publish holding the lock the command callback takes
+                        try:
+                            self.pub_state.put(last)
+                        finally:
+                            self._cmd_cv.acquire()
             cmd, age = self._cmd, time.monotonic() - self._cmd_wall
         fresh = cmd is not None and (cmd.step == want if self.lockstep or k == 0
                                      else age <= self.command_timeout_s)

@@ -58,6 +58,8 @@ def test_a_stalled_plant_greys_the_page_and_raises_one_alarm_until_it_runs_again
         assert "STALE" in pg.locator("#st-age").inner_text()
         assert "STALE" in pg.locator("#stale-banner").inner_text()
         assert "plant" in pg.locator("#alarms li.active").inner_text()
+        # the plant's alarm, not another whose text names the plant
+        assert [a["kind"] for a in system.admin().get("/api/alarms").json()["alarms"] if a["active"]] == ["plant"]
         # greyed: the plots and the status chips that come from the plant
         assert js(pg, "getComputedStyle(document.getElementById('center')).filter").startswith("grayscale")
         pg.screenshot(path=str(ARTIFACTS / "console-stale-plant.png"))
@@ -67,8 +69,14 @@ def test_a_stalled_plant_greys_the_page_and_raises_one_alarm_until_it_runs_again
         assert raised(system) == before + 1, system.admin().get("/api/alarms").json()
     finally:
         plant.send_signal(signal.SIGCONT)
-    wait_js(pg, f"!window.uvms.stale && !document.body.classList.contains('stale') && {ACTIVE} === 0",
-            CEILING_S, "fresh again, the alarm cleared")
+    try:
+        wait_js(pg, f"!window.uvms.stale && !document.body.classList.contains('stale') && {ACTIVE} === 0",
+                CEILING_S, "fresh again, the alarm cleared")
+    except AssertionError as e:
+        # what the page and the board show, to tell a stale page from an alarm that stayed
+        raise AssertionError(f"{e}; page stale={js(pg, 'window.uvms.stale')} ages={js(pg, 'window.uvms.ages')} "
+                             f"active={pg.locator('#alarms').inner_text()!r}; "
+                             f"board={system.admin().get('/api/alarms').json()}; status={system.status()}") from None
     assert pg.locator("#stale-banner").is_hidden()
     # cleared but not yet acknowledged: listed, with its button; the operator acknowledges it
     new = [x for x in system.admin().get("/api/alarms").json()["alarms"] if x["id"] > last_id]

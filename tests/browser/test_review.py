@@ -85,7 +85,11 @@ def test_a_recording_opens_in_the_viewer_served_by_the_console(system):
                 view.wait_for_timeout(500)  # (Playwright's sync API hands its events over only inside its calls)
             ok = [r for r in rrd if r.status == 200]
             assert ok, ([(r.url, r.status) for r in rrd], logs[-20:])
-            assert len(ok[0].body()) == rec["size_bytes"]  # the whole recording, through the session
+            # the whole recording, through the session: its length said and the transfer finished
+            # without a network error (not its body: chromium need not keep a multi-MB body
+            # for the inspector, "No data found for resource")
+            assert int(ok[0].headers["content-length"]) == rec["size_bytes"], ok[0].headers
+            assert ok[0].finished() is None
             view.wait_for_timeout(5000)  # let it decode and draw (what is asserted next must hold after that too)
             assert "Rerun has crashed" not in js(view, "document.body.innerText"), logs[-20:]
             assert js(view, "!!document.querySelector('canvas')"), logs[-20:]

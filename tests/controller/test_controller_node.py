@@ -433,3 +433,37 @@ def test_return_to_panel_from_contact_hands_over_to_the_law():
         assert ev.text.endswith("tracking") and rig.ctrl.sup.state == "armed"
     finally:
         rig.close()
+
+
+def test_a_state_sent_again_gets_the_same_command_and_the_law_steps_once():
+    """A plant resends a State it has no answer for (sim/node.py RESEND_S): the controller answers
+    the repeat with the Command it already sent (same seq, same effort), without stepping its
+    law on the same sample twice; the next sample is a new step."""
+    port = free_port()
+    bus = BusNode(BusConfig.local(port))
+    ctrl = ControllerNode(SETTINGS, lambda s: law_from_settings(s, TAU_MAX), BusConfig.local(port),
+                          telemetry_every=1, stale_after_s=30.0, pilot_timeout_s=1.0, arm=True)
+    got: list[Command] = []
+    bus.subscribe("command", got.append)
+    pub = bus.publisher("state")
+    try:
+        ctrl.start()
+        assert pub.wait_matching(10.0)
+        fields = _resting_state_fields()
+        first = State(robot="uvms", t_s=0.0, seq=7, step=0, **fields)
+        pub.put(first)
+        assert wait_until(lambda: len(got) >= 1, 30.0), "the controller does not answer"
+        pub.put(first)  # the same message again
+        assert wait_until(lambda: len(got) >= 2, 30.0), "the repeat got no answer"
+        assert got[1] == got[0] and got[0].step == 0 and got[0].armed
+        assert ctrl.stats.repeats == 1 and ctrl.stats.states == 1
+        pub.put(State(robot="uvms", t_s=1e-3, seq=8, step=1, **fields))
+        assert wait_until(lambda: len(got) >= 3, 30.0)
+        assert got[2].step == 1 and got[2].seq == got[0].seq + 1 and ctrl.stats.states == 2
+        # a State of the same step that differs (another plant's) is not a repeat
+        pub.put(State(robot="uvms", t_s=1e-3, seq=9, step=1, **fields))
+        assert wait_until(lambda: len(got) >= 4, 30.0)
+        assert ctrl.stats.states == 3 and ctrl.stats.repeats == 1
+    finally:
+        ctrl.close()
+        bus.close()

@@ -7,15 +7,16 @@ from __future__ import annotations
 
 import time
 
+import msgspec
 import numpy as np
 import pytest
 
-from uvms.bus.messages import Command
-from uvms.bus.session import BusConfig, free_port
+from uvms.bus.messages import Command, State
+from uvms.bus.session import BusConfig, BusNode, free_port
 from uvms.nodes import plant_node
 from uvms.rig.node import DEFAULT_COMMAND_TIMEOUT_S
 from uvms.scenario import load_scenario
-from uvms.sim.node import COMMAND_TIMEOUT_S, LATE_PERIODS
+from uvms.sim.node import COMMAND_TIMEOUT_S, LATE_PERIODS, RESEND_S
 
 
 @pytest.fixture
@@ -128,4 +129,40 @@ def test_a_lockstep_plant_names_the_sample_it_waited_for():
         assert (kind, severity) == ("watchdog", "alarm")
         assert "no command for sample 6 within 0.2 s (the last one answered sample 5)" in text, text
     finally:
+        node.close()
+
+
+def test_a_lockstep_plant_sends_its_unanswered_state_again_until_the_answer_comes():
+    """A State lost on its way (a plant frozen mid-send: one link per peer) would leave lockstep
+    waiting out its whole timeout: the plant sends the same State again every RESEND_S of its own
+    waiting (the same message, seq included), and stops once the answer is in hand."""
+    port = free_port()
+    node = plant_node(load_scenario("tank"), BusConfig.local(port), lockstep=True)
+    peer = BusNode(BusConfig.local(port))
+    seen: list[State] = []
+    peer.subscribe("state", seen.append)
+    try:
+        assert node.pub_state.wait_matching(10.0)
+        node.lockstep_timeout_s = 5 * RESEND_S
+        hand(node, 5, 0.0)
+        n = node.setup.model.n_joints
+        node._last_sent = State(robot="uvms", t_s=0.006, seq=41, step=6, p_world_vehicle_m=(0.0,) * 3,
+                                q_world_vehicle=(1.0, 0.0, 0.0, 0.0), nu_body=(0.0,) * 6,
+                                q_joints_rad=(0.0,) * n, qd_joints_radps=(0.0,) * n, f_meas_N=1.0)
+        # nobody answers: it times out, having sent the State again meanwhile
+        node._command_for(6, node.setup.state0)
+        assert node.stats.lockstep_timeouts == 1 and node.stats.resent_states >= 2, node.stats
+        deadline = time.monotonic() + 30.0
+        while len(seen) < node.stats.resent_states and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert len(seen) == node.stats.resent_states and all(s == node._last_sent for s in seen)
+        # answered at its first repeat (a controller that missed the first copy): no more repeats
+        resent = node.stats.resent_states
+        peer.subscribe("state", lambda s: node._on_command(Command(
+            robot="uvms", t_s=s.t_s, tau=(0.5,) * (6 + n), state_seq=s.seq, step=s.step, mode="tracking", armed=True)))
+        node._last_sent = msgspec.structs.replace(node._last_sent, seq=42, step=7)
+        tau = node._command_for(7, node.setup.state0)
+        assert np.all(tau == 0.5) and node.stats.resent_states == resent + 1 and node.stats.lockstep_timeouts == 1
+    finally:
+        peer.close()
         node.close()
