@@ -10,11 +10,15 @@ breach or an e-stop with the tool off the panel, ``arm`` therefore runs this app
   while there is no force, slowing down linearly as the force builds up, backing off above
   ``f_target`` (a saturated proportional force loop, no stiffness needed). y, z and the orientation
   are held where the approach started: ``ydot_r, zdot_r = sat(-k_h (p - p_hold), v_max)`` and
-  ``L^T omega_r = -k_h e_o(R_e, R_hold)`` (the corrected eq. 9c), ``k_h = hold_gain_per_s``, where
+  ``omega_r = -k_h phi`` (``phi`` the rotation vector from ``R_hold`` to the tool's orientation,
+  world axes: to first order the corrected eq. 9c's ``L^T omega_r = -k_h e_o``, and right at any
+  angle, where L is singular at 90 deg), ``k_h = hold_gain_per_s``, where
   ``R_hold`` is the start's orientation, or the reference's when the start's orientation error is
-  outside ``hold_window_fraction`` of the law's orientation window (a disarmed vehicle that drifted
-  and turned: the law could not start there; the hand-over also needs the orientation errors
-  inside that window, the orientation guard and the time guard allow for the turn back), and
+  outside ``hold_window_fraction`` of the law's orientation window or the start is more than
+  90 deg off (a disarmed vehicle that drifted and turned, a wrist spun: the law could not start
+  there; the hand-over also needs the orientation errors inside that window and the angle below
+  90 deg, e_o being blind at 180 deg); that turn back is bounded by ``turn_rate_radps`` and made
+  before the tool moves toward the panel; the orientation guard and the time guard allow for it), and
   ``p_hold`` is the start point kept within ``hold_window_fraction`` of the law's start window around
   the path reference, ``p_hold = p_d + clip(p_start - p_d, -h M_lower, h M_upper)`` (with the reference's
   rate fed forward while clipped): a start inside that window is held where it is; one outside (the
@@ -34,7 +38,7 @@ breach or an e-stop with the tool off the panel, ``arm`` therefore runs this app
   force >= f_max, tool speed toward the panel > ``speed_limit_mps``, y/z drift > ``lateral_tolerance_m``,
   time > ``max_time_s`` plus the time the way back along the panel takes (the start's distance from
   ``p_hold`` at ``speed_mps``: a "return to panel" from far along it is not cut short),
-  orientation drift (|e_o| against the start) > ``orientation_tolerance``; the y/z drift is measured
+  orientation drift (the angle from ``R_hold``) > ``orientation_tolerance`` plus the turn back; the y/z drift is measured
   from ``p_hold`` beyond the distance the start had from it. Any of these stops the
   approach: the tool's velocity is damped to zero by the same inner loop (``zeta_r = 0``) until its
   speed is below ``stop_speed_mps`` or ``stop_time_s`` passed, then the outcome is ``failed`` (the
@@ -54,9 +58,9 @@ from typing import Literal
 import numpy as np
 
 from .ppc import ControllerInput, PPCParams, measure_tool, pack_input
-from .ppc_kernel import rot_filter, weighted_least_norm
+from .ppc_kernel import COS_ORIENT_MIN, rot_filter, weighted_least_norm
 from .references import Reference
-from .transforms import L_matrix, orientation_error
+from .transforms import orientation_error, relative_cos, rotation_vector
 
 __all__ = [
     "ApproachParams",
@@ -94,8 +98,11 @@ class ApproachParams:
     speed_limit_mps : m/s, the tool's measured speed toward the panel that stops the approach;
         None = 2 speed_mps.
     lateral_tolerance_m : m, the y/z drift from the start that stops it (default 0.05).
-    orientation_tolerance : |e_o| (eq. 8c, ~rad) against the start's orientation that stops it (0.15).
+    orientation_tolerance : rad, the tool's rotation away from the orientation held that stops it
+        (0.15; for small angles |e_o| of eq. 8c).
     hold_gain_per_s : 1/s, the y, z and orientation hold (default 1).
+    turn_rate_radps : rad/s, the bound of the tool's angular speed while it turns back to the
+        reference's orientation (default 0.3: a faster turn swings the tool into the panel).
     hold_window_fraction : h in (0, 1): y and z are held at the start, kept within h of the law's
         start window (-M_lower, M_upper) around the path reference (default 0.5).
     force_filter_hz : Hz, the approach's own force filter (default 10; 0 = none).
@@ -117,6 +124,7 @@ class ApproachParams:
     lateral_tolerance_m: float = 0.05
     orientation_tolerance: float = 0.15
     hold_gain_per_s: float = 1.0
+    turn_rate_radps: float = 0.3
     hold_window_fraction: float = 0.5
     force_filter_hz: float = 10.0
     settle_s: float = 0.5
@@ -128,7 +136,7 @@ class ApproachParams:
     def __post_init__(self) -> None:
         st = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         for name in ("speed_mps", "max_distance_m", "dwell_s", "lateral_tolerance_m", "orientation_tolerance",
-                     "hold_gain_per_s", "stop_speed_mps", "stop_time_s"):
+                     "hold_gain_per_s", "turn_rate_radps", "stop_speed_mps", "stop_time_s"):
             st(name, _pos(name, getattr(self, name)))
         for name in ("force_filter_hz", "settle_s", "force_min_N"):
             st(name, _pos(name, getattr(self, name), zero_ok=True))
@@ -294,19 +302,27 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         excess = float(np.max(np.abs(off0 - off)))
     # the orientation: the start's, unless it is outside h of the law's orientation window, then the
     # reference's (a start the drifting vehicle turned away: the law could not start there)
+    # (e_o vanishes at 180 deg as at 0: a tool turned half round, a wrist spun by a retract, has
+    # a small e_o; the angle, from relative_cos, tells them apart, as the law's own guard does)
+    R_d = np.asarray(ref.R_world_desired, dtype=float)
     R_hold, o_excess = state.R_hold, state.o_excess
     if R_hold is None:
-        e_o0 = orientation_error(state.R_start, ref.R_world_desired)
-        inside = bool(np.all((e_o0 > -h * np.asarray(P.M_lower[3:6])) & (e_o0 < h * np.asarray(P.M_upper[3:6]))))
-        R_hold = state.R_start if inside else np.asarray(ref.R_world_desired, dtype=float)
-        o_excess = 0.0 if inside else float(np.linalg.norm(orientation_error(state.R_start, R_hold)))
-    e_hold = np.r_[p_t[1:] - hold, orientation_error(R_e, R_hold)]
-    e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1],
-              orientation_error(R_e, ref.R_world_desired)]
+        e_o0 = orientation_error(state.R_start, R_d)
+        inside = bool(np.all((e_o0 > -h * np.asarray(P.M_lower[3:6])) & (e_o0 < h * np.asarray(P.M_upper[3:6])))
+                      and relative_cos(state.R_start, R_d) > COS_ORIENT_MIN)
+        R_hold = state.R_start if inside else R_d
+        o_excess = 0.0 if inside else _angle(state.R_start, R_hold)
+    # the rotation from the held orientation to the tool's, world axes (rad): the turn back follows
+    # its geodesic, whatever the angle (the corrected eq. 9c's L is singular at 90 deg and, beyond,
+    # would drive the tool on to the 180 deg where e_o vanishes)
+    phi_hold = rotation_vector(R_e @ R_hold.T)
+    e_hold = np.r_[p_t[1:] - hold, phi_hold]
+    e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1], orientation_error(R_e, R_d)]
     room = 0.5 * (1.0 + h)  # the y, z errors the hand-over accepts: (h + 1) / 2 of the start window
     yz_ok = bool(np.all((e[1:3] > -room * np.asarray(P.M_lower[1:3])) & (e[1:3] < room * np.asarray(P.M_upper[1:3]))))
-    # and the orientation inside the law's own start window (rho(0) = 1)
-    o_ok = bool(np.all((e[3:6] > -np.asarray(P.M_lower[3:6])) & (e[3:6] < np.asarray(P.M_upper[3:6]))))
+    # and the orientation inside the law's own start window (rho(0) = 1), not half round
+    o_ok = bool(np.all((e[3:6] > -np.asarray(P.M_lower[3:6])) & (e[3:6] < np.asarray(P.M_upper[3:6])))
+                and relative_cos(R_e, R_d) > COS_ORIENT_MIN)
     elapsed = t - state.t0_s
     phase, reason, new_phase = state.phase, state.reason, None
     dwell, stop_since = state.dwell_since_s, state.stop_since_s
@@ -320,15 +336,14 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m + excess:
             problem = (f"the tool drifted {1e3 * float(np.max(np.abs(e_hold[:2]))):.0f} mm along the panel "
                        f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
-        elif settled and float(np.linalg.norm(e_hold[2:])) > A.orientation_tolerance + o_excess:
-            problem = (f"the tool's orientation drifted |e_o| = {float(np.linalg.norm(e_hold[2:])):.3g} "
-                       f"(tolerance {A.orientation_tolerance + o_excess:g})")
+        elif settled and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance + o_excess:
+            problem = (f"the tool's orientation drifted {float(np.linalg.norm(phi_hold)):.3g} rad from the "
+                       f"orientation held (tolerance {A.orientation_tolerance + o_excess:.3g} rad)")
         elif dist > A.max_distance_m:
             problem = f"no contact within {A.max_distance_m:g} m of travel"
-        elif elapsed > A.max_time_s + excess / A.speed_mps + (5.0 / A.hold_gain_per_s if o_excess else 0.0):
-            # plus the way back along the panel, and 5 time constants to turn back when it must
-            problem = (f"no contact within "
-                       f"{A.max_time_s + excess / A.speed_mps + (5.0 / A.hold_gain_per_s if o_excess else 0.0):g} s")
+        elif elapsed > A.max_time_s + excess / A.speed_mps + _turn_time_s(A, o_excess):
+            # plus the way back along the panel, and the turn back when it must
+            problem = f"no contact within {A.max_time_s + excess / A.speed_mps + _turn_time_s(A, o_excess):.3g} s"
         if problem is not None:
             phase, reason, new_phase, stop_since, dwell = "stopping", problem, "stopping", t, None
         elif lo < f < hi and yz_ok and o_ok:
@@ -352,17 +367,18 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     ok = True
     if phase == "moving":
         f_t = A.target_force_N if A.target_force_N is not None else 0.5 * (lo + hi)
-        xr[0] = A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
+        # turning back (the start outside the orientation window): turn first, then approach, so the
+        # turn's sweep of the tool is not added to the approach speed
+        turning = bool(o_excess) and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance
+        xr[0] = 0.0 if turning else A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
         xr[1:3] = ff_yz + np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
-        L = L_matrix(R_e, R_hold)
-        try:
-            xr[3:] = np.linalg.solve(L.T, -A.hold_gain_per_s * e_hold[2:])
-        except np.linalg.LinAlgError:
-            ok = False
+        w = -A.hold_gain_per_s * phi_hold  # omega_r, world axes: back along the geodesic
+        wn = float(np.linalg.norm(w))
+        xr[3:] = w if wn <= A.turn_rate_radps else w * (A.turn_rate_radps / wn)
         winv = 1.0 / np.asarray(P.pinv_weights)
         zr, okw = weighted_least_norm(J, winv, xr, np.zeros(n))
         ok = ok and okw
-        if ok and P.posture_gain > 0:  # the posture task through its own (vehicle-cheap) projector
+        if ok and P.posture_gain > 0 and not o_excess:  # the posture task through its own (vehicle-cheap) projector
             zp = np.zeros(n)
             zp[nv:] = -P.posture_gain * (q - state.q_nom)
             zpn, okp = weighted_least_norm(J, 1.0 / np.asarray(P.posture_weights), np.zeros(6), zp)
@@ -386,6 +402,19 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     tau_full[6:] = tau[nv:]
     new_state = replace(new_state, d_hat=d_hat)
     return tau_full, tel(new_state, e, zf - zr, zr, v_n, dist, new_phase), new_state
+
+
+def _turn_time_s(A: ApproachParams, angle_rad: float) -> float:
+    """s the time guard allows for turning back ``angle_rad``: at the rate cap, then 5 time
+    constants of the hold gain (0 when there is no turn)."""
+    if not angle_rad:
+        return 0.0
+    return angle_rad / A.turn_rate_radps + 5.0 / A.hold_gain_per_s
+
+
+def _angle(R_a, R_b) -> float:
+    """rad, the angle of the rotation between two orientations, in [0, pi]."""
+    return float(np.arccos(relative_cos(R_a, R_b)))
 
 
 def inner_loop(P: PPCParams, d_hat: np.ndarray, zr: np.ndarray, zf: np.ndarray, tau_ff: np.ndarray | None = None,

@@ -474,10 +474,14 @@ class ApproachConfig(_Section):
     lateral_tolerance_m: Positive = 0.05  # type: ignore[valid-type]
     """Drift in y or z from the start that stops the approach, m; > 0 (a guard). Default 0.05."""
     orientation_tolerance: Positive = 0.15  # type: ignore[valid-type]
-    """|e_o| (eq. 8c, about radians) against the start's orientation that stops the approach;
-    > 0 (a guard). Default 0.15."""
+    """Rotation of the tool away from the orientation held that stops the approach, rad; > 0 (a
+    guard; for small angles |e_o| of eq. 8c). Default 0.15."""
     hold_gain_per_s: Positive = 1.0  # type: ignore[valid-type]
     """Gain of the y, z and orientation hold during the approach, 1/s; > 0. Default 1."""
+    turn_rate_radps: Positive = 0.3  # type: ignore[valid-type]
+    """Bound of the tool's angular speed while it turns back to the reference's orientation (a
+    start turned outside the law's window), rad/s; > 0. The approach turns first, then moves.
+    Default 0.3."""
     hold_window_fraction: _Fraction = 0.5  # type: ignore[valid-type]
     """y and z are held at the start, kept within this fraction of the law's start window
     (-M_lower, M_upper) around the path reference; in (0, 1). Default 0.5."""

@@ -35,6 +35,8 @@ __all__ = [
     "epsilon_zeta",
     "R_zeta",
     "in_domain",
+    "relative_cos",
+    "rotation_vector",
     "e_o",
     "L",
 ]
@@ -199,6 +201,38 @@ def in_domain(xi, M_lower, M_upper):
     """True where -M_lower < xi < M_upper (the open set Omega_xi of the proof)."""
     xi = np.asarray(xi, dtype=np.float64)
     return (xi > -np.asarray(M_lower, dtype=np.float64)) & (xi < np.asarray(M_upper, dtype=np.float64))
+
+
+def relative_cos(R_a, R_b) -> float:
+    """cos of the angle of the rotation taking ``R_b`` to ``R_a``: (tr(R_b^T R_a) - 1) / 2, in [-1, 1].
+
+    e_o (8c) is blind near 180 deg (it vanishes there as at 0); this tells them apart, as the law's
+    own guard does (controller/ppc_kernel.py ``COS_ORIENT_MIN``).
+    """
+    Ra, Rb = _R3(R_a, "R_a"), _R3(R_b, "R_b")
+    return float(np.clip(0.5 * (np.sum(Ra * Rb) - 1.0), -1.0, 1.0))
+
+
+def rotation_vector(R) -> np.ndarray:
+    """log of a rotation: phi (3,), rad, with R = exp(S(phi)), |phi| in [0, pi], for every rotation
+    (at 180 deg the axis comes from the symmetric part, either sign being the same rotation)."""
+    R = _R3(R, "R")
+    c = float(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0))
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # sin(th) axis
+    s = float(np.linalg.norm(v))
+    th = float(np.arctan2(s, c))
+    if th < 1e-9:
+        return v  # first order: S(phi) = (R - R^T) / 2
+    if th < np.pi - 1e-6:
+        return th / s * v
+    # near pi: R ~ 2 a a^T - I, the axis from the largest diagonal of (R + I) / 2, signed by v
+    B = 0.5 * (R + np.eye(3))
+    i = int(np.argmax(np.diag(B)))
+    a = B[:, i] / np.sqrt(max(B[i, i], 1e-300))
+    a /= np.linalg.norm(a)
+    if float(a @ v) < 0:
+        a = -a
+    return th * a
 
 
 #: Short names of the paper's symbols: e_o of eq. (8c) and L of eq. (10).

@@ -408,3 +408,64 @@ def test_a_tank_turned_away_from_the_panel_turns_back_before_the_law_takes_over(
     assert t_hand is not None, "no hand-over"
     assert rows and rows[-1][0] >= t_hand + 3.0 - 1e-9
     assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []
+
+
+@pytest.mark.parametrize("d_wrist_rad,d_yaw_rad", [(2.5, 0.0), (0.0, 1.2)], ids=["wrist-spun-2.5", "yawed-1.2"])
+def test_a_tool_turned_half_round_turns_back_along_the_geodesic_before_the_law_takes_over(d_wrist_rad, d_yaw_rad):
+    """The next soak's failure (docs/method.md "Recovery", "Half round"): e_o (8c) vanishes at
+    180 deg as at 0, so a tool turned far round looked inside the window; the L-based turn drove it
+    on to 180 deg, contact came at once, and the law could not start ("breach on orientation, value
+    -1"). Now, 2 cm off the panel with the wrist spun by 2.5 rad (143 deg off) or the vehicle yawed
+    by 1.2 rad: the approach turns back along the geodesic, at most turn_rate_radps, before it moves
+    toward the panel; it hands over with the angle below 90 deg and the errors inside the window, and
+    the law then holds every true error inside its envelope for 5 s."""
+    from uvms.controller.transforms import relative_cos
+
+    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
+    p_tool = plant.state0.contact[4:7].copy()
+    p_tool[0] = plant.model.params.contact.panel_x_m - 0.02
+    rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, d_yaw_rad]
+    q0 = np.asarray(s.initial.joints_rad, dtype=float) + [0.0, 0.0, 0.0, d_wrist_rad]
+    st = initial_state(plant.model, p_tool, tuple(rpy), tuple(q0), plant.state0.current)
+    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
+    dt = plant.control_period_s
+
+    def R_tool(st):
+        return quat_to_rot(st.x[L.q]) @ tool_pose_body(kin, st.x[L.qj])[1]
+
+    assert relative_cos(R_tool(st), ref_fn(0.0).R_world_desired) < 0.5  # more than 60 deg off
+    ast, cst, t_hand, rows, w_max, R_prev = None, None, None, [], 0.0, None
+    for _ in range(int(round(40.0 / dt))):
+        inp, sst = _sense(plant, st, sst, dt, rng)
+        ref = ref_fn(st.t_s)
+        if cst is None:
+            if ast is None:
+                ast = approach_init(P, A, inp)
+            tau, at, ast = approach_step(P, A, ast, inp, ref)
+            assert at.phase in ("moving", "contact"), at.reason
+            R = R_tool(st)
+            if R_prev is not None:  # the true turn rate over one sample, rad/s
+                w_max = max(w_max, float(np.arccos(relative_cos(R, R_prev))) / dt)
+            R_prev = R
+            if at.phase == "contact":
+                R = R_tool(st)
+                assert relative_cos(R, ref.R_world_desired) > 0.9  # turned back, not half round
+                assert np.all(np.abs(orientation_error(R, ref.R_world_desired)) < P.M_upper[3:])
+                cst = law.init(inp, ref)
+                assert cst.breach is None
+                tau, tel, cst = law.step(cst, inp, ref)
+                t_hand = st.t_s
+        else:
+            tau, tel, cst = law.step(cst, inp, ref)
+            rho = np.asarray(tel.rho)
+            e = np.r_[st.contact[0] - ref.f_d_N, st.contact[5:7] - ref.p_d_m,
+                      orientation_error(R_tool(st), ref.R_world_desired)]
+            rows.append((st.t_s, e, -P.M_lower * rho, P.M_upper * rho, tel.breach))
+            if st.t_s >= t_hand + 5.0:
+                break
+        st = plant_step(plant.model, st, np.asarray(tau, dtype=float), plant.step, plant.current, rng)
+    assert t_hand is not None, "no hand-over"
+    # the turn's rate bound, as the vehicle and the arm follow it (measured 0.36 and 0.40 rad/s)
+    assert w_max < 1.5 * A.turn_rate_radps, w_max
+    assert rows and rows[-1][0] >= t_hand + 5.0 - 1e-9
+    assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []

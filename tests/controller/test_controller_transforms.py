@@ -13,6 +13,8 @@ from uvms.controller.transforms import (
     in_domain,
     orientation_error,
     orientation_error_rate,
+    relative_cos,
+    rotation_vector,
     xi_of_epsilon,
 )
 
@@ -146,3 +148,25 @@ def test_with_a_fixed_desired_frame_the_rate_is_LT_omega_e_not_L_omega_e():
     R_e1 = expm_so3([1e-4, -2e-4, 1e-4]) @ R_d0
     fd1 = _fd_rate(R_e1, R_d0, w_e, np.zeros(3))
     np.testing.assert_allclose(L_matrix(R_e1, R_d0) @ w_e, fd1, atol=1e-3)
+
+
+def test_rotation_vector_is_the_log_at_every_angle_and_relative_cos_tells_half_round_from_none():
+    """rotation_vector inverts exp(S(phi)) for |phi| up to pi (axes random, angles up to and at
+    180 deg); e_o is blind at 180 deg (it vanishes as at 0) and relative_cos is not."""
+    rng = np.random.default_rng(5)
+    for th in (0.0, 1e-12, 1e-6, 0.3, 1.5, 2.5, np.pi - 1e-5, np.pi - 1e-8, np.pi):
+        for _ in range(20):
+            a = rng.normal(size=3)
+            a /= np.linalg.norm(a)
+            R = expm_so3(th * a)
+            phi = rotation_vector(R)
+            np.testing.assert_allclose(expm_so3(phi), R, atol=1e-9)
+            assert np.linalg.norm(phi) == pytest.approx(th, abs=1e-7)
+            if th < np.pi - 1e-4:
+                np.testing.assert_allclose(phi, th * a, atol=1e-7)
+    R_d = random_rotation(rng)
+    half = expm_so3([np.pi, 0.0, 0.0]) @ R_d
+    assert np.linalg.norm(orientation_error(half, R_d)) < 1e-12  # blind: as if aligned
+    assert relative_cos(half, R_d) == pytest.approx(-1.0)
+    assert relative_cos(R_d, R_d) == pytest.approx(1.0)
+    assert relative_cos(expm_so3([0.0, np.pi / 2, 0.0]) @ R_d, R_d) == pytest.approx(0.0, abs=1e-12)
