@@ -288,6 +288,8 @@ class State(_Message, tag="state", kw_only=True):
     control sample, on ``uvms/@v1/<robot>/state``. With n_j joints (n_j may be 0)."""
 
     #: Plant sample index k (0, 1, ...); lockstep: the controller answers with Command.step = k.
+    #: A lockstep plant sends a State it has no answer for again every 0.5 s (the same message,
+    #: seq included); the controller answers the repeat with the Command it already sent.
     step: Count
     #: Vehicle position (origin CO) in world axes, m, [x, y, z] (NED, x into the panel).
     p_world_vehicle_m: Vec3
