@@ -533,7 +533,8 @@ def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page, view
     assert c == pytest.approx(centre, abs=0.015)
     # the target goes round the centre at the radius, counter-clockwise (theta decreasing) ...
     angles = []
-    deadline = time.monotonic() + 40
+    # a quarter turn of simulated time: a loaded machine runs the lockstep loop slower (a ceiling)
+    deadline = time.monotonic() + 3 * CEILING_S
     while time.monotonic() < deadline and (not angles or angles[0] - angles[-1] < math.pi / 2):
         tg = np.asarray(js(page, "window.uvms.target"))
         assert np.linalg.norm(tg - c) == pytest.approx(r, abs=1e-3)
@@ -542,7 +543,7 @@ def test_a_circle_is_previewed_sent_and_the_target_follows_it(system, page, view
             a += 2 * math.pi * round((angles[-1] - a) / (2 * math.pi))
             assert a <= angles[-1] + 1e-6, "the target went backwards"
         angles.append(a)
-        time.sleep(0.2)
+        page.wait_for_timeout(200)
     assert angles[0] - angles[-1] >= math.pi / 2, f"the target swept {angles[0] - angles[-1]:.2f} rad only"
     # ... and the tool follows it, a quarter turn from where it started
     tl = np.asarray(js(page, "window.uvms.tool"))[1:]

@@ -504,6 +504,14 @@ def test_adapter_watchdog_zeroes_the_rig_every_period_and_reports_it(adapter_wor
         # machine takes to publish them
         n_sent = len(sent)
         assert wait_for(lambda: len(sent) >= n_sent + 150)
+
+        def zeros_received() -> int:  # the zero sets the rig has in hand after its last real command
+            got = rig.commands(joints_t)
+            t_last = max(t for t, m in got if np.any(m.data))
+            return sum(1 for t, m in got if t > t_last)
+
+        # what the adapter sent has reached the rig (a loaded machine delivers it late)
+        assert wait_for(lambda: zeros_received() >= 40), zeros_received()
     finally:
         running.set()
         feeder.join()
