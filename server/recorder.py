@@ -114,12 +114,14 @@ class _Run:
         self.t_last = t0
         self.samples = 0
         self.dims = RunDims(0, len(d.dofs), d.n_joints, d.n_thrusters, tuple(d.dofs))
+        # the side file first: a .rrd without one is listed as finished (a file brought in by
+        # hand), and this one is still being written
+        self.write_side(active=True)
         self.rec = rr.RecordingStream("uvms", recording_id=self.recording_id, make_default=False,
                                       make_thread_default=False)
         self.rec.save(self.path, default_blueprint=build_blueprint(self.dims))
         self.rec.send_recording_name(f"{d.scenario} (live)")
         self._static()
-        self.write_side(active=True)
 
     def _static(self) -> None:
         import rerun as rr
