@@ -286,6 +286,24 @@ def _tank():
     return s, kin, rng, plant, plant.model.layout, law, law.params, A, compile_reference(s.reference)
 
 
+def _tank_turned_off_the_panel(d_yaw_rad: float, d_wrist_rad: float = 0.0):
+    """The tank 2 cm off the panel, its vehicle yawed and its wrist (the 4th joint) turned from the
+    scenario's start: ``_tank()``'s tuple, then the plant state, the sensor state and the period."""
+    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
+    p_tool = plant.state0.contact[4:7].copy()
+    p_tool[0] = plant.model.params.contact.panel_x_m - 0.02  # 2 cm off the panel
+    rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, d_yaw_rad]
+    q0 = np.asarray(s.initial.joints_rad, dtype=float) + [0.0, 0.0, 0.0, d_wrist_rad]
+    st = initial_state(plant.model, p_tool, tuple(rpy), tuple(q0), plant.state0.current)
+    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
+    return s, kin, rng, plant, L, law, P, A, ref_fn, st, sst, plant.control_period_s
+
+
+def _tool_rotation(kin, L, st) -> np.ndarray:
+    """R_world_tool of the plant's true state."""
+    return quat_to_rot(st.x[L.q]) @ tool_pose_body(kin, st.x[L.qj])[1]
+
+
 def test_the_tank_recovers_after_an_estop_that_left_it_off_the_panel_and_off_the_path():
     """The tank (4-DoF vehicle, passive roll and pitch): tracking, an e-stop at 1 s (the plant's own
     safe effort: no thrust, joints braked), the tool pushed off the panel and, with no thrust holding
@@ -368,18 +386,11 @@ def test_a_tank_turned_away_from_the_panel_turns_back_before_the_law_takes_over(
     cannot start at contact"). Now the approach turns the tool back to the reference's orientation
     while it approaches, hands over with the orientation inside the window, and the law then holds
     every true error inside its envelope for 3 s."""
-    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
-    p_tool = plant.state0.contact[4:7].copy()
-    p_tool[0] = plant.model.params.contact.panel_x_m - 0.02  # 2 cm off the panel
-    rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, 0.45]  # turned 0.45 rad away
-    st = initial_state(plant.model, p_tool, tuple(rpy), s.initial.joints_rad, plant.state0.current)
-    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
-    dt = plant.control_period_s
+    s, kin, rng, plant, L, law, P, A, ref_fn, st, sst, dt = _tank_turned_off_the_panel(0.45)  # 0.45 rad away
 
     def e_true(st, ref):
         return np.r_[st.contact[0] - ref.f_d_N, st.contact[5:7] - ref.p_d_m,
-                     orientation_error(quat_to_rot(st.x[L.q]) @ tool_pose_body(kin, st.x[L.qj])[1],
-                                       ref.R_world_desired)]
+                     orientation_error(_tool_rotation(kin, L, st), ref.R_world_desired)]
 
     e0 = e_true(st, ref_fn(0.0))
     assert np.max(np.abs(e0[3:])) > P.M_upper[3]  # the law could not start with this orientation
@@ -421,17 +432,10 @@ def test_a_tool_turned_half_round_turns_back_along_the_geodesic_before_the_law_t
     the law then holds every true error inside its envelope for 5 s."""
     from uvms.controller.transforms import relative_cos
 
-    s, kin, rng, plant, L, law, P, A, ref_fn = _tank()
-    p_tool = plant.state0.contact[4:7].copy()
-    p_tool[0] = plant.model.params.contact.panel_x_m - 0.02
-    rpy = np.asarray(s.initial.vehicle_rpy_rad, dtype=float) + [0.0, 0.0, d_yaw_rad]
-    q0 = np.asarray(s.initial.joints_rad, dtype=float) + [0.0, 0.0, 0.0, d_wrist_rad]
-    st = initial_state(plant.model, p_tool, tuple(rpy), tuple(q0), plant.state0.current)
-    sst = initial_sensor_state(true_signals(plant.model, st), plant.noise, plant.loadcells)
-    dt = plant.control_period_s
+    s, kin, rng, plant, L, law, P, A, ref_fn, st, sst, dt = _tank_turned_off_the_panel(d_yaw_rad, d_wrist_rad)
 
     def R_tool(st):
-        return quat_to_rot(st.x[L.q]) @ tool_pose_body(kin, st.x[L.qj])[1]
+        return _tool_rotation(kin, L, st)
 
     assert relative_cos(R_tool(st), ref_fn(0.0).R_world_desired) < 0.5  # more than 60 deg off
     ast, cst, t_hand, rows, w_max, R_prev = None, None, None, [], 0.0, None
