@@ -15,6 +15,15 @@ bus, and for the whole run:
   (``controller.velocity_filter_hz``, changed, and put back at the next turn), a takeover (``op2``
   asks, ``op1`` hands over, ``op2`` flies a few seconds and hands back).
 
+With ``breach_every_s``, every so often the turn is instead a **provoked breach and its recovery**,
+as an instructor and a pilot do it: ``op1`` injects a live fault the law cannot hold
+(:data:`BREACH_FAULT`: a thruster stuck at its limit for 1 s, docs/faults.md's "retract" row), the
+controller latches its breach and retracts; once the fault is over and the retract has had
+:data:`RETRACT_WAIT_S` of plant time, ``op1`` resets and arms, and the controller approaches (if
+the tool is not in contact) and tracks again. Each is one ``recovery`` action with its plant
+times (breach after the fault, armed again after the breach); the breaches it provoked are
+counted apart from the others.
+
 Every ``sample_every_s``: the RSS (``VmRSS``) and the open file descriptors of every process
 (console, controller, plant, clients, and this one, the operators'), the console's status (the
 controller's state, a latched breach, the frames sent and dropped per client, the alarm
@@ -58,6 +67,16 @@ HEARTBEAT_S = 0.5
 PARAM_KEY = "controller.velocity_filter_hz"
 #: the bound on any single wait for the system (a process's start on a loaded machine)
 START_CEILING_S = 300.0
+#: the provoked breach's fault (``breach_every_s``): a thruster stuck at +20 N (its limit) for 1 s.
+#: Offline in the tank scenario the law breaches 0.11-0.13 s after it starts, stuck lateral,
+#: h_aft_stbd or vertical alike (sway, surge or heave rate). The thruster is "lateral" when the
+#: robot has one, else its first (the plant's own fault form lists them).
+BREACH_FAULT = {"kind": "thruster-stuck", "thruster": "lateral", "command_N": 20.0, "duration_s": 1.0}
+#: plant time, s, from the provoked breach until the pilot resets and arms: the fault is over and
+#: the retract (controller.breach_action) has backed the tool off to light contact
+RETRACT_WAIT_S = 5.0
+#: plant time, s, after a provoked fault's start in which a breach is the provoked one
+PROVOKED_WINDOW_S = 3.0
 #: how long the clients stay after the soak's last sample, s
 CLIENTS_MARGIN_S = 15.0
 
@@ -218,10 +237,14 @@ class _Flight(threading.Thread):
     KINDS = ("trajectory", "params", "takeover")
 
     def __init__(self, op1: _Operator, op2: _Operator, pages: _Pages, every_s: float, hold_s: float = 3.0,
-                 ceiling_s: float = 120.0):
+                 ceiling_s: float = 120.0, breach_every_s: float | None = None):
         super().__init__(name="soak-flight", daemon=True)
         self.op1, self.op2, self.pages = op1, op2, pages
         self.every_s, self.hold_s, self.ceiling_s = every_s, hold_s, ceiling_s
+        self.breach_every_s = breach_every_s
+        self._next_breach_s = breach_every_s  # soak time of the next provoked breach
+        #: plant-time windows [fault start, fault start + PROVOKED_WINDOW_S] of the provoked faults
+        self.provoked: list[tuple[float, float]] = []
         self.actions: list[dict] = []
         self.incidents: list[dict] = []
         self.armed_at_s: float | None = None  # soak time of the first arm
@@ -364,6 +387,59 @@ class _Flight(threading.Thread):
         self._record("takeover", "op1 -> op2 -> op1", ok2 and state == "armed",
                      f"{text}; while op2 held it the controller was {state}; {text2}")
 
+    def _wait_status(self, ok, ceiling_s: float) -> dict | None:
+        """The first status for which ``ok(status)`` holds, polled every 0.1 s, or None after
+        ``ceiling_s`` (or at the soak's stop)."""
+        deadline = time.monotonic() + ceiling_s
+        while time.monotonic() < deadline and not self._stop_ev.is_set():
+            st = self._status()
+            if ok(st):
+                return st
+            self._stop_ev.wait(0.1)
+        return None
+
+    def _recovery(self) -> None:
+        """A provoked breach and its recovery (module docstring): inject :data:`BREACH_FAULT`, wait
+        for the breach, wait :data:`RETRACT_WAIT_S` of plant time, reset and arm (``_arm``), and
+        record the plant times."""
+        form = self.op1.http.get("/api/faults").json().get("form", {})
+        names = next((f.get("choices", []) for f in form.get("thruster-stuck", {}).get("fields", [])
+                      if f["name"] == "thruster"), [])
+        fault = dict(BREACH_FAULT)
+        if names and fault["thruster"] not in names:
+            fault["thruster"] = names[0]
+        what = f"{fault['thruster']} stuck at {fault['command_N']:g} N for {fault['duration_s']:g} s, then reset and arm"
+        r = self._answered(self.op1, "POST", "/api/faults/inject", {"fault": fault})
+        if r.status_code != 200 or not r.json().get("accepted"):
+            self._record("recovery", what, False, f"inject {r.status_code}: {r.text}")
+            return
+        t_fault = float(r.json()["t_plant_s"])
+        self.provoked.append((t_fault, t_fault + PROVOKED_WINDOW_S))
+        st = self._wait_status(lambda s: s.get("breach") or s.get("controller_state") == "breach-safe",
+                               self.ceiling_s)
+        if st is None and self._stop_ev.is_set():  # the soak ended first: not an outcome
+            return
+        if st is None:
+            self._record("recovery", what, False, "no breach came: the law held the fault (or the status "
+                         f"did not say it within {self.ceiling_s:g} s)", t_fault_s=t_fault)
+            return
+        t_breach, state = float(st.get("t_s") or t_fault), st.get("controller_state")
+        # the pilot waits for the fault to end and the retract to back the tool off
+        self._wait_status(lambda s: (s.get("t_s") or 0.0) >= t_breach + RETRACT_WAIT_S, self.ceiling_s)
+        try:
+            self._arm()
+            if self._stop_ev.is_set():
+                return
+        except TimeoutError as e:
+            self._record("recovery", what, False, str(e), t_fault_s=t_fault, t_breach_s=t_breach)
+            return
+        st = self._status()
+        t_armed = float(st.get("t_s") or 0.0)
+        self._record("recovery", what, True,
+                     f"breach seen {t_breach - t_fault:.2f} s after the fault (the controller {state}); "
+                     f"armed and tracking again {t_armed - t_breach:.1f} s after the breach",
+                     t_fault_s=t_fault, t_breach_s=t_breach, t_armed_s=t_armed)
+
     # -- the flight -----------------------------------------------------------------------------
 
     def run(self) -> None:
@@ -387,6 +463,10 @@ class _Flight(threading.Thread):
                 except TimeoutError as e:  # recorded; tried again at the next turn, the soak goes on
                     self.incidents.append({"t_s": self._now(), "error": str(e)})
                     continue
+            if self._next_breach_s is not None and self._now() >= self._next_breach_s:
+                self._recovery()
+                self._next_breach_s = self._now() + self.breach_every_s
+                continue
             kind = self.KINDS[k % len(self.KINDS)]
             getattr(self, f"_{kind}")()
             self._turn[kind] += 1
@@ -419,7 +499,7 @@ def _tail(path: Path, n: int = 2000) -> str:
 def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0, clients: int = 3,
          action_every_s: float = 20.0, sample_every_s: float = 5.0, realtime: bool = True, lockstep: bool = False,
          idle_clients: bool = False, console_args: tuple[str, ...] = (), controller_args: tuple[str, ...] = (),
-         keep_dir: Path | None = None) -> dict:
+         keep_dir: Path | None = None, breach_every_s: float | None = None) -> dict:
     """Run the soak (module docstring) and return its figures. ``description``: the robot
     description (``uvms.nodes.console_description(scenario)``); ``scenario``: the name the
     controller and the plant load; ``minutes``: how long the plant runs (from its start);
@@ -430,10 +510,14 @@ def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0,
     ``uvms bench console``; on a loaded machine its websockets then miss their keepalive pings
     and close), else (the default) at normal priority, below the loop's SCHED_FIFO all the same; ``console_args``: more console flags (the
     test's ``--lease-s``, ``--nice``); ``controller_args``: more controller flags (the test's
-    ``--pilot-timeout``); ``keep_dir``: copy the logs and the recording there."""
+    ``--pilot-timeout``); ``keep_dir``: copy the logs and the recording there;
+    ``breach_every_s``: a provoked breach and its recovery every so many seconds (module
+    docstring), none when None."""
     soak_s = float(minutes) * 60.0
     if not soak_s > 0:
         raise ValueError(f"soak: minutes must be > 0, got {minutes!r}")
+    if breach_every_s is not None and not breach_every_s > 0:
+        raise ValueError(f"soak: breach_every_s must be > 0 (or None: no provoked breach), got {breach_every_s!r}")
     uvms, env, bus_port, http_port, ep, peer = system_ports(realtime)
     # lockstep paced at real time: a starved CPU slows the run down instead of degrading the
     # control (the console tests' choice, with their 30-period watchdog)
@@ -477,7 +561,7 @@ def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0,
 
     result: dict = {"bench": "soak", "scenario": scenario, "minutes": minutes, "clients": clients,
                     "action_every_s": action_every_s, "sample_every_s": sample_every_s, "realtime": realtime,
-                    "lockstep": lockstep,
+                    "lockstep": lockstep, "breach_every_s": breach_every_s,
                     "console_args": list(console_args), "controller_args": list(controller_args),
                     "control_period_s": period_s}
     ops: list[_Operator] = []
@@ -510,7 +594,7 @@ def soak(description: dict | str, scenario: str = "tank", minutes: float = 60.0,
                           repr(soak_s + CLIENTS_MARGIN_S)],
               env=dict(env, UVMS_BENCH_COOKIE=watch.cookies.get("uvms_session") or ""),
               preexec_fn=_background if idle_clients else None)
-        flight = _Flight(ops[0], ops[1], pages, action_every_s)
+        flight = _Flight(ops[0], ops[1], pages, action_every_s, breach_every_s=breach_every_s)
         flight.start_at(t0)
         # the first sample once every client is connected (a process's start is no growth)
         _wait(lambda: sum(c["name"].startswith("bench") for c in watch.get("/api/status").json()["clients"]) >= clients
@@ -633,11 +717,15 @@ def _figures(samples, events, flight, pages, plant, per_client, t_plant_s: float
     breach_events = [e for e in events if e["kind"] == "breach"]
     t_arm = flight.armed_at_plant_s
     armed_breaches = [e for e in breach_events if t_arm is None or (e["t_s"] or 0.0) >= t_arm]
+    provoked = [e for e in armed_breaches if any(a <= (e["t_s"] or 0.0) <= b for a, b in flight.provoked)]
+    unprovoked = [e for e in armed_breaches if e not in provoked]
     alarm_raised = [e for e in events if e["source"] == "server" and e["kind"] == "alarm"
                     and e["severity"] == "alarm"]
     acts = flight.actions
     by_kind = {k: {"done": sum(1 for a in acts if a["kind"] == k and a["accepted"]),
-                   "refused": sum(1 for a in acts if a["kind"] == k and not a["accepted"])} for k in _Flight.KINDS}
+                   "refused": sum(1 for a in acts if a["kind"] == k and not a["accepted"])}
+               for k in _Flight.KINDS + (("recovery",) if flight.breach_every_s else ())}
+    recoveries = [a for a in acts if a["kind"] == "recovery" and a["accepted"]]
     rec_t = [s["t_s"] for s in samples]
     rec = _series_figures(rec_t, [s["recording_bytes"] / 1e6 for s in samples])
     rec_bytes = samples[-1]["recording_bytes"]
@@ -649,7 +737,13 @@ def _figures(samples, events, flight, pages, plant, per_client, t_plant_s: float
         "plant": {**plant, "expected_samples": int(round(t_plant_s / period_s))},
         # the armed law's breaches: a disarmed law latches one too (the robot at rest at the start),
         # which arming resets; those before the arm are counted apart
+        # the provoked ones (breach_every_s) apart: "no breach" is about the others
         "breaches": {"while_armed": len(armed_breaches), "texts": [e["text"] for e in armed_breaches][:20],
+                     "unprovoked": len(unprovoked), "unprovoked_texts": [e["text"] for e in unprovoked][:20],
+                     "provoked": len(provoked), "faults_injected": len(flight.provoked),
+                     "recovered": len(recoveries),
+                     "breach_seen_after_fault_s": [round(a["t_breach_s"] - a["t_fault_s"], 3) for a in recoveries],
+                     "armed_again_after_breach_s": [round(a["t_armed_s"] - a["t_breach_s"], 2) for a in recoveries],
                      "before_the_arm": len(breach_events) - len(armed_breaches),
                      "alarms": sum(1 for e in alarm_raised if "breach" in e["text"]),
                      "status_samples_breach_safe": sum(1 for x in st if x and x.get("controller_state") == "breach-safe"),

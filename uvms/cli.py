@@ -268,7 +268,8 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     try:
         with _sigterm_as_interrupt():  # stopped early: its processes are stopped too (soak's finally)
             result = soak(console_description(s), args.scenario, minutes=args.minutes, clients=args.clients,
-                          action_every_s=args.action_every, realtime=not args.no_realtime, lockstep=args.lockstep)
+                          action_every_s=args.action_every, realtime=not args.no_realtime, lockstep=args.lockstep,
+                          breach_every_s=args.breach_every)
     except KeyboardInterrupt:
         _err("uvms soak: stopped before its end (Ctrl-C or SIGTERM): its processes were stopped; no figures")
         return 130
@@ -289,6 +290,10 @@ def _add_soak(sub: Any) -> None:
     p.add_argument("--scenario", default="tank", metavar="FILE|NAME", help="default: tank")
     p.add_argument("--action-every", type=_positive_float, default=20.0, metavar="S",
                    help="an operator action every S seconds: a trajectory, a parameter change, a takeover, in turn (default 20)")
+    p.add_argument("--breach-every", type=_positive_float, default=None, metavar="S",
+                   help="every S seconds a provoked breach and its recovery: an operator injects a thruster "
+                        "stuck at its limit for 1 s, the law breaches and retracts, the pilot resets and arms, "
+                        "the controller approaches and tracks again (default: none)")
     p.add_argument("--lockstep", action="store_true",
                    help="the plant steps when its command is in hand, at most at real-time speed (a loaded "
                         "machine slows the run down instead of degrading the control)")
