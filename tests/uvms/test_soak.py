@@ -92,7 +92,8 @@ def test_the_slope_and_the_process_sample_are_what_they_say():
 
 def test_the_command_refuses_bad_arguments_naming_the_flag():
     for args, flag in ((["--minutes", "0"], "--minutes"), (["--minutes", "x"], "--minutes"),
-                       (["--clients", "0"], "--clients"), (["--out", "/nonexistent/dir/soak.json"], "--out")):
+                       (["--clients", "0"], "--clients"), (["--out", "/nonexistent/dir/soak.json"], "--out"),
+                       (["--breach-every", "0"], "--breach-every"), (["--breach-every", "-5"], "--breach-every")):
         r = subprocess.run([sys.executable, "-m", "uvms.cli", "soak", *args], capture_output=True, text=True,
                            timeout=120)
         assert r.returncode == 2 and flag in r.stderr, (args, r.stderr)
