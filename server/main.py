@@ -37,10 +37,12 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
           takeover_s: float = 15.0, allowed_origins: tuple[str, ...] = (), secure_cookies: bool = False,
           allowed_hosts: tuple[str, ...] = (), certfile: Path | None = None, keyfile: Path | None = None,
           audit_max_bytes: int = AUDIT_MAX_BYTES, audit_keep: int = AUDIT_KEEP,
-          record_part_s: float = 600.0) -> int:
+          record_part_s: float = 600.0, ws_compression: bool = False) -> int:
     """Serve one console until SIGINT/SIGTERM (module docstring). With ``certfile`` (and
     ``keyfile``) it speaks HTTPS itself: the session cookie is then Secure and every answer
-    carries Strict-Transport-Security."""
+    carries Strict-Transport-Security. ``ws_compression``: offer permessage-deflate on the
+    websockets (off by default: it compresses every frame once per client, on the console's one
+    CPU; docs/console.md, "The figures")."""
     import uvicorn
 
     from uvms.bus.messages import EFFORT_STATES
@@ -96,7 +98,7 @@ def serve(bus, desc, *, host: str = "127.0.0.1", port: int = 0, recordings_dir: 
         sock.listen(128)
         bound = sock.getsockname()[1]
         config = uvicorn.Config(app, log_level="warning", ws="websockets-sansio", lifespan="on",
-                                timeout_graceful_shutdown=2,
+                                timeout_graceful_shutdown=2, ws_per_message_deflate=ws_compression,
                                 ssl_certfile=str(certfile) if tls else None,
                                 ssl_keyfile=str(keyfile) if tls and keyfile is not None else None)
         server = _Server(config)
@@ -164,6 +166,10 @@ def parser() -> argparse.ArgumentParser:
                         "(default 600; the Rerun SDK holds memory until a part is closed)")
     p.add_argument("--no-3d", action="store_true", help="no viser 3D view")
     p.add_argument("--frame-hz", type=float, default=50.0, help="telemetry frames per second (default 50)")
+    p.add_argument("--ws-compression", action="store_true",
+                   help="compress the telemetry frames (websocket permessage-deflate) for a thin link: "
+                        "less bandwidth per client for more of the console's CPU, once per client and "
+                        "frame (default off)")
     p.add_argument("--nice", type=int, default=10, metavar="N",
                    help="lower this process's CPU priority by N (default 10): on a shared machine the "
                         "console yields to the real-time plant and controller; 0 keeps it")
@@ -282,7 +288,7 @@ def main(argv=None) -> int:
                      certfile=Path(args.certfile) if args.certfile else None,
                      keyfile=Path(args.keyfile) if args.keyfile else None,
                      audit_max_bytes=args.audit_max_bytes, audit_keep=args.audit_keep,
-                     record_part_s=args.record_part)
+                     record_part_s=args.record_part, ws_compression=args.ws_compression)
     except UserError as e:  # a broken users file
         print(f"uvms console: {e}", file=sys.stderr)
         return 2

@@ -384,6 +384,11 @@ class Scene:
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
         while not self._stop.wait(period):
+            # nobody looks: viser would still buffer every update for its message history, on the
+            # console's one CPU (a tenth of its samples in a 20-client bench); a client that
+            # connects gets the next update within a period
+            if not self.server.get_clients():
+                continue
             try:
                 self.update()
             except Exception:

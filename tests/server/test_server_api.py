@@ -282,6 +282,30 @@ def test_every_client_keeps_receiving_fresh_frames_while_a_stalled_one_is_droppe
         stalled.close()
 
 
+def _negotiated(url: str, headers: dict) -> tuple[list[str], str]:
+    """A client offering permessage-deflate (websockets' default): the extensions the console
+    accepted, and the first frame's text (checked against its contract)."""
+    async def one():
+        async with websockets.connect(url, max_size=None, additional_headers=headers, compression="deflate") as ws:
+            text = await asyncio.wait_for(ws.recv(), CEILING_S)
+            decode_frame(text)
+            return [e.name for e in ws.protocol.extensions], text
+    return asyncio.run(one())
+
+
+def test_frames_go_uncompressed_unless_the_console_is_told_to_compress(system, tmp_path):
+    """Compression costs the console's CPU once per client and frame (docs/console.md, "The
+    figures"): off by default, a client's offer declined; ``--ws-compression`` accepts it (a thin
+    link), and the frames are the same contract."""
+    url = system.url.replace("http", "ws") + "/ws/telemetry?name=plain"
+    names, _ = _negotiated(url, system.admin().ws_headers())
+    assert names == []
+    with started_system(tmp_path / "compressed", scenario="tank", viser=False, record=False, controller=False,
+                        extra_server_args=("--ws-compression",)) as s:
+        names, _ = _negotiated(s.url.replace("http", "ws") + "/ws/telemetry?name=deflate", s.admin().ws_headers())
+    assert names == ["permessage-deflate"]
+
+
 def test_each_sample_joins_the_telemetry_and_truth_of_the_same_plant_sample(system):
     """Telemetry.sample = Truth.sample = State.step: the console pairs them (test_server_join.py
     shows the rule; here the real plant and controller fill the indices)."""

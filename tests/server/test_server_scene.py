@@ -21,8 +21,8 @@ from uvms.server.kinematics import arm_frames_world
 from uvms.server.scene import Scene, envelope_margin, margin_colour
 
 
-@pytest.fixture
-def scene():
+def _console():
+    """A console's latest data as the scene reads it: the tank at rest near the panel, a reference."""
     desc = load_description(console_description(load_scenario("tank")))
     st = State(robot="uvms", t_s=2.0, step=2000, p_world_vehicle_m=(-0.45, 0.0, 0.1),
                q_world_vehicle=(0.9998875, 0.0, 0.0, 0.0149994), nu_body=(0.0,) * 6,
@@ -31,8 +31,12 @@ def scene():
                u_thrust_N=(10.0, -5.0, 0.0, 2.0), current_world_mps=(0.1, 0.05, 0.0))
     ref = Reference(robot="uvms", t_s=0.0, path=WaypointsPath(points_m=((0.0, 0.0), (0.04, 0.0)), speed_mps=0.02),
                     start_t_s=1.0)
-    console = types.SimpleNamespace(desc=desc, state=st, truth=tr, reference=ref, sim_time=lambda: 2.0, telemetry=None)
-    s = Scene(console, rate_hz=1.0)
+    return types.SimpleNamespace(desc=desc, state=st, truth=tr, reference=ref, sim_time=lambda: 2.0, telemetry=None)
+
+
+@pytest.fixture
+def scene():
+    s = Scene(_console(), rate_hz=1.0)
     yield s
     s.close()
 
@@ -172,3 +176,59 @@ def test_camera_presets(scene):
         assert scene.set_camera(name, "nobody") == 0  # no client connected: nothing to move, no error
     with pytest.raises(ValueError, match="unknown camera preset"):
         scene.set_camera("selfie", "nobody")
+
+
+def test_the_scene_updates_only_while_a_viser_client_looks():
+    """Nobody connected: the loop does no work (viser would buffer every update); a real websocket
+    client on viser's port that sends its camera, as viser's page does first (viser counts a client
+    from its first camera message): the updates run; it leaves: they stop again."""
+    import asyncio
+    import time
+
+    import websockets
+
+    s = Scene(_console(), rate_hz=50.0)
+
+    def wait_for(cond, ceiling_s=60.0):  # on the event, with a generous ceiling
+        deadline = time.monotonic() + ceiling_s
+        while not cond() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return cond()
+
+    try:
+        # ten of its periods pass with no update (its own stop event paces it, not this test)
+        t_end = time.monotonic() + 10 / s.rate_hz
+        while time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert s.updates == 0
+
+        async def look() -> int:
+            async with websockets.connect(f"ws://127.0.0.1:{s.port}", subprotocols=["viser-v" + _viser_version()],
+                                          max_size=None, open_timeout=60) as ws:
+                await ws.send(msgspec.msgpack.encode(CAMERA))
+                n0 = s.updates
+                ok = await asyncio.to_thread(wait_for, lambda: s.updates >= n0 + 5)
+                assert ok, "no update while a client looked"
+            return s.updates
+
+        asyncio.run(look())
+        assert wait_for(lambda: not s.server.get_clients())
+        n1 = s.updates
+        t_end = time.monotonic() + 10 / s.rate_hz
+        while time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert s.updates <= n1 + 1  # at most the one in flight when it left
+    finally:
+        s.close()
+
+
+#: the viewer's camera, as viser's page sends it (viser/_messages.py ViewerCameraMessage)
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [-1.0, 0.0, 0.0], "fov": 1.0,
+          "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
+          "up_direction": [0.0, 0.0, -1.0]}
+
+
+def _viser_version() -> str:
+    import viser
+
+    return viser.__version__
