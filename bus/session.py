@@ -80,6 +80,8 @@ DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 #: The robot instance name when none is given.
 DEFAULT_ROBOT = "uvms"
+#: the payload of the error reply Zenoh itself gives a query whose timeout ran out
+ZENOH_TIMEOUT = "Timeout"
 
 _WILDCARD_HOSTS = {"0.0.0.0", "[::]", "::"}
 _LOOPBACK_HOSTS = {"127.0.0.1", "localhost", "[::1]", "::1"}
@@ -667,7 +669,9 @@ class BusNode:
             e = reply.err
             if e is not None and err is None:
                 err = e.payload.to_bytes().decode("utf-8", "replace")
-        if err is not None:
+        # Zenoh answers a query whose time ran out with an error reply of its own, "Timeout"
+        # (a busy queryable, a loaded machine): that is no answer, not a refusal
+        if err is not None and err.strip() != ZENOH_TIMEOUT:
             raise BadMessage(f"{k}: {err}")
         raise TimeoutError(f"no reply on {k} within {timeout_s} s")
 

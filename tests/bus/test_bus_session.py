@@ -352,6 +352,29 @@ def test_query_without_queryable_times_out(port):
         assert time.monotonic() - t < 2.0
 
 
+def test_a_queryable_that_answers_too_late_is_no_answer_not_a_refusal(pair):
+    """Zenoh gives a query whose time ran out an error reply of its own ("Timeout"): the caller
+    gets TimeoutError ("nobody answered in time", try again), never BadMessage ("refused"); the
+    late answer is then dropped."""
+    a, b = pair
+    release = threading.Event()
+
+    def handle(req: M.ParamsRequest) -> M.ParamsReply:
+        release.wait(10.0)  # busy past the query's timeout
+        return M.ParamsReply(robot="uvms", t_s=1.0, accepted=True, params={})
+
+    b.queryable("params", handle)
+    time.sleep(0.1)  # the queryable's declaration reaches a
+    replies = list(a.session.get(a.key("params"), payload=encode(M.ParamsRequest(robot="uvms", t_s=0.0, op="get")),
+                                 timeout=0.3))
+    assert [r.err.payload.to_bytes().decode() for r in replies if r.err is not None] == ["Timeout"]
+    try:
+        with pytest.raises(TimeoutError, match="no reply"):
+            a.query("params", M.ParamsRequest(robot="uvms", t_s=0.0, op="get"), timeout_s=0.3)
+    finally:
+        release.set()
+
+
 def test_query_to_another_process(port):
     with BusNode(BusConfig.local(port)) as a, peer("params", "--port", str(port)):
         assert a.wait_for_peers(1)
