@@ -132,9 +132,21 @@ class ApproachParams:
     stop_time_s: float = 1.0
     force_min_N: float = 0.1
     force_max_N: float = 5.0
+    #: rad, the arm posture the approach's null-space posture task pulls to (n_j values); None =
+    #: the posture at the approach's start. The controller gives the scenario's initial joints, the
+    #: law's own nominal posture: a start after a retract or a drift has the arm twisted to hold the
+    #: tool while the vehicle turned, and the turn back resolved by the cheap arm joints twists it
+    #: further (joints 1 and 4 counter-rotated by 1.2 rad in the tank, and the law then breached
+    #: 0.2 s after the hand-over); pulled to the nominal posture, the vehicle takes the turn instead
+    posture_rad: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         st = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        if self.posture_rad is not None:
+            q = tuple(float(x) for x in self.posture_rad)
+            if not q or not all(math.isfinite(x) for x in q):
+                raise ValueError(f"ApproachParams.posture_rad: finite angles in rad, got {self.posture_rad!r}")
+            st("posture_rad", q)
         for name in ("speed_mps", "max_distance_m", "dwell_s", "lateral_tolerance_m", "orientation_tolerance",
                      "hold_gain_per_s", "turn_rate_radps", "stop_speed_mps", "stop_time_s"):
             st(name, _pos(name, getattr(self, name)))
@@ -251,7 +263,9 @@ def approach_init(P: PPCParams, A: ApproachParams, inp: ControllerInput) -> Appr
         return ApproachState(0.0, "failed", 0.0, np.zeros(n), z, np.eye(3), z, np.eye(3), np.zeros(n),
                              np.zeros(nj), reason="a non-finite input at the start")
     _, q, _, p_t, R_e, zeta = measure_tool(P.kin, P.vehicle_dofs, inp)
-    q_nom = q.copy() if P.posture_target is None else np.asarray(P.posture_target, dtype=float)
+    q_nom = (np.asarray(P.posture_target, dtype=float) if P.posture_target is not None
+             else np.asarray(A.posture_rad, dtype=float) if A.posture_rad is not None and len(A.posture_rad) == nj
+             else q.copy())
     return ApproachState(float(inp.t_s), "moving", float(inp.f_meas_N), zeta, p_t, R_e, p_t.copy(), R_e.copy(),
                          np.zeros(n), q_nom)
 
@@ -378,9 +392,14 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         winv = 1.0 / np.asarray(P.pinv_weights)
         zr, okw = weighted_least_norm(J, winv, xr, np.zeros(n))
         ok = ok and okw
-        if ok and P.posture_gain > 0 and not o_excess:  # the posture task through its own (vehicle-cheap) projector
+        if ok and P.posture_gain > 0:  # the posture task through its own (vehicle-cheap) projector
             zp = np.zeros(n)
             zp[nv:] = -P.posture_gain * (q - state.q_nom)
+            # no faster than the turn: an arm far from its posture (a wrist spun by 2.5 rad) would
+            # otherwise sweep the tool faster than the turn's bound while the vehicle follows
+            zmax = float(np.max(np.abs(zp[nv:])))
+            if zmax > A.turn_rate_radps:
+                zp[nv:] *= A.turn_rate_radps / zmax
             zpn, okp = weighted_least_norm(J, 1.0 / np.asarray(P.posture_weights), np.zeros(6), zp)
             if okp:
                 zr = zr + zpn

@@ -174,6 +174,7 @@ class ControllerNode:
         self.stats = ControllerNodeStats()
         self._lock = threading.RLock()  # law, settings, reference, supervisor
         self._cst = None
+        self._posture_rad: tuple[float, ...] | None = None  # the law's first nominal posture (_approach)
         self._t0 = None
         self._last_inp: ControllerInput | None = None
         self._last_e: np.ndarray | None = None
@@ -264,9 +265,15 @@ class ControllerNode:
             self._inbox.put_nowait(msg)
 
     def _approach(self) -> ApproachParams:
-        """The approach's parameters with the design's band from ``[performance]``."""
+        """The approach's parameters with the design's band from ``[performance]`` and, for its
+        posture task, the law's nominal posture: the one of its first initialisation in this
+        process (None before: the approach's start)."""
         perf = self.settings.performance
-        return replace(self.approach_params, force_min_N=perf.force_min_N, force_max_N=perf.force_max_N)
+        posture = self.approach_params.posture_rad
+        if posture is None:
+            posture = self._posture_rad
+        return replace(self.approach_params, force_min_N=perf.force_min_N, force_max_N=perf.force_max_N,
+                       posture_rad=posture)
 
     def _contact_problem(self) -> str | None:
         """Why the law cannot start from the last measurement (None: it can, or nothing measured
@@ -492,6 +499,10 @@ class ControllerNode:
                     self._cst = self.law.init(inp, ref)
                     self._t0 = inp.t_s
                     self.sup = reinitialised(self.sup)
+                    q_nom = getattr(self._cst, "q_nominal", None)
+                    if self._posture_rad is None and q_nom is not None:
+                        # the law's first posture: where the approach brings the arm back to
+                        self._posture_rad = tuple(float(x) for x in q_nom)
                 tau, tel, self._cst = self.law.step(self._cst, inp, ref)
                 if tel.new_breach:
                     self.sup = on_law_breach(self.sup, str(tel.breach_channel))

@@ -282,7 +282,9 @@ def _tank():
     rng = np.random.default_rng(s.seed)
     plant = plant_from_scenario(s, rng)
     law = build_controller(s, plant)
-    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N)
+    # as the controller node gives it (controller/node.py _approach): the law's nominal posture
+    A = ApproachParams(force_min_N=s.performance.force_min_N, force_max_N=s.performance.force_max_N,
+                       posture_rad=tuple(s.initial.joints_rad))
     return s, kin, rng, plant, plant.model.layout, law, law.params, A, compile_reference(s.reference)
 
 
@@ -473,3 +475,16 @@ def test_a_tool_turned_half_round_turns_back_along_the_geodesic_before_the_law_t
     assert w_max < 1.5 * A.turn_rate_radps, w_max
     assert rows and rows[-1][0] >= t_hand + 5.0 - 1e-9
     assert not any(r[4] for r in rows) and envelope_violations(_envelope_run(rows)) == []
+
+
+def test_the_approach_pulls_the_arm_to_the_laws_nominal_posture_when_given():
+    """``posture_rad`` (the controller gives the law's first nominal posture) is the posture task's
+    target from the start, whatever posture the arm starts in; without it, the start's posture; a
+    non-finite one is refused naming the field."""
+    s, kin, rng, plant, L, law, P, A, ref_fn, st, sst, dt = _tank_turned_off_the_panel(0.0, d_wrist_rad=1.0)
+    inp, _ = _sense(plant, st, sst, dt, rng)
+    assert np.allclose(approach_init(P, A, inp).q_nom, s.initial.joints_rad)
+    q_start = approach_init(P, replace(A, posture_rad=None), inp).q_nom
+    assert abs(q_start[3] - (s.initial.joints_rad[3] + 1.0)) < 0.05  # the spun wrist, as measured
+    with pytest.raises(ValueError, match="posture_rad"):
+        ApproachParams(posture_rad=(0.0, float("nan"), 0.0, 0.0))
