@@ -645,9 +645,11 @@ def test_estop_latches_until_reset_and_stops_the_thrusters(system, page):
     page.click("#estop")
     wait_js(page, "document.querySelector('#estop').textContent.includes('LATCHED')", CEILING_S, "latched")
     assert system.status()["controller_state"] == "estop"
-    time.sleep(1.5)
+    # the thrusters spin down (% of the rating): waited for on the page's own data, not the clock
+    wait_js(page, "window.uvms.cols.thr.every(a => a.length && Math.abs(a[a.length - 1]) < 1.0)", CEILING_S,
+            "the thrusters spun down")
     u = js(page, "window.uvms.cols.thr.map(a => a[a.length - 1])")
-    assert max(abs(x) for x in u) < 1.0  # % of the rating: the thrusters spun down
+    assert max(abs(x) for x in u) < 1.0
     shot(page, "estop-latched.png")
     # still latched: arming is refused until reset (the hold again if a loaded page missed it)
     text = press_until(page, "#arm", "refused", 15.0)

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 import websockets
@@ -380,6 +381,9 @@ def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
         async with websockets.connect(url, subprotocols=[proto], max_size=None,
                                       additional_headers=c.ws_headers()) as ws:
             assert ws.subprotocol == proto
+            # its camera first, as viser's page sends it: viser counts a client from then, and the
+            # console's scene updates only while one looks (server/scene.py)
+            await ws.send(msgspec.msgpack.encode(VISER_CAMERA))
             got = [await asyncio.wait_for(ws.recv(), CEILING_S) for _ in range(3)]
         return got
 
@@ -387,6 +391,12 @@ def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
     assert all(isinstance(m, bytes) and m for m in got)  # viser's binary scene messages
     assert c.command("POST", "/api/camera?preset=tool", {}).status_code == 200
     assert c.command("POST", "/api/camera?preset=selfie", {}).status_code == 422
+
+
+#: the viewer's camera, as viser's page sends it (viser/_messages.py ViewerCameraMessage)
+VISER_CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [-1.0, 0.0, 0.0],
+                "fov": 1.0, "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,
+                "look_at": [0.0, 0.0, 0.0], "up_direction": [0.0, 0.0, -1.0]}
 
 
 @pytest.fixture
