@@ -462,3 +462,10 @@ def started_system(workdir: Path, **kw):
         s.stop()
         time.sleep(0.2)
         assert not [p for p in pids if pid_alive(p)], "a process survived the system"
+
+
+#: the viewer's camera, as viser's page sends it first (viser/_messages.py ViewerCameraMessage):
+#: viser counts a client from then, and the console's scene updates only while one looks
+VISER_CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [-1.0, 0.0, 0.0],
+                "fov": 1.0, "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,
+                "look_at": [0.0, 0.0, 0.0], "up_direction": [0.0, 0.0, -1.0]}

@@ -21,7 +21,7 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from console_helpers import ROOT, started_system  # noqa: E402
+from console_helpers import ROOT, VISER_CAMERA, started_system  # noqa: E402
 
 from uvms.bus.frames import decode_frame  # noqa: E402
 
@@ -391,12 +391,6 @@ def test_the_3d_view_is_served_through_the_console_http_and_websocket(system):
     assert all(isinstance(m, bytes) and m for m in got)  # viser's binary scene messages
     assert c.command("POST", "/api/camera?preset=tool", {}).status_code == 200
     assert c.command("POST", "/api/camera?preset=selfie", {}).status_code == 422
-
-
-#: the viewer's camera, as viser's page sends it (viser/_messages.py ViewerCameraMessage)
-VISER_CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [-1.0, 0.0, 0.0],
-                "fov": 1.0, "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,
-                "look_at": [0.0, 0.0, 0.0], "up_direction": [0.0, 0.0, -1.0]}
 
 
 @pytest.fixture

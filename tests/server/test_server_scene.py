@@ -5,7 +5,9 @@ margin, the target on the panel, and waypoints picked by a click ray on the pane
 
 from __future__ import annotations
 
+import sys
 import types
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -19,6 +21,9 @@ from uvms.server.description import load_description
 from uvms.recording.palette import DARK_RED, GREEN, RED
 from uvms.server.kinematics import arm_frames_world
 from uvms.server.scene import Scene, envelope_margin, margin_colour
+
+sys.path.insert(0, str(Path(__file__).parent))
+from console_helpers import VISER_CAMERA  # noqa: E402
 
 
 def _console():
@@ -205,7 +210,7 @@ def test_the_scene_updates_only_while_a_viser_client_looks():
         async def look() -> int:
             async with websockets.connect(f"ws://127.0.0.1:{s.port}", subprotocols=["viser-v" + _viser_version()],
                                           max_size=None, open_timeout=60) as ws:
-                await ws.send(msgspec.msgpack.encode(CAMERA))
+                await ws.send(msgspec.msgpack.encode(VISER_CAMERA))
                 n0 = s.updates
                 ok = await asyncio.to_thread(wait_for, lambda: s.updates >= n0 + 5)
                 assert ok, "no update while a client looked"
@@ -220,12 +225,6 @@ def test_the_scene_updates_only_while_a_viser_client_looks():
         assert s.updates <= n1 + 1  # at most the one in flight when it left
     finally:
         s.close()
-
-
-#: the viewer's camera, as viser's page sends it (viser/_messages.py ViewerCameraMessage)
-CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [-1.0, 0.0, 0.0], "fov": 1.0,
-          "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
-          "up_direction": [0.0, 0.0, -1.0]}
 
 
 def _viser_version() -> str:
