@@ -147,7 +147,7 @@ def _free_port() -> int:
 
 def bench_console(description: dict | str, scenario: str = "paper-sim", clients: int = 20,
                   seconds: float = 20.0, frame_hz: float = 50.0, rounds: int = 2, realtime: bool = True,
-                  idle_clients: bool = True) -> dict:
+                  idle_clients: bool = True, load: int = 0) -> dict:
     """The console's figures (see the module docstring). ``description``: the composition root's
     robot description (``uvms.nodes.console_description(scenario)``, a dict or its JSON);
     ``scenario``: the name the controller and plant processes load; ``rounds``: pairs of phases,
@@ -156,7 +156,10 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
     controller take their default scheduling (SCHED_FIFO when allowed, bus/sched.py), else
     ``--rt-priority off``; ``idle_clients``: the clients' process runs only when the CPU is
     otherwise idle (SCHED_IDLE, the measurement's default), else at normal priority (a test on a
-    machine busy with other work, where an idle-class process may get no CPU at all)."""
+    machine busy with other work, where an idle-class process may get no CPU at all); ``load``: a
+    busy day made on purpose, that many processes spinning at normal priority on any CPU for the
+    whole bench, phases and floor alike (the clients then run at normal priority, for the reason
+    just given)."""
     import httpx
 
     uvms, env, bus_port, http_port, ep, peer = system_ports(realtime)
@@ -173,7 +176,9 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
                               stderr=subprocess.DEVNULL, text=True, cwd=work)
     http = httpx.Client(base_url=url, timeout=30)  # (a machine busy with other work answers late)
     result: dict = {"bench": "console", "scenario": scenario, "clients": clients, "seconds": seconds,
-                    "frame_hz": frame_hz, "realtime": realtime}
+                    "frame_hz": frame_hz, "realtime": realtime, "load": load}
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(0, load))]
+    idle_clients = idle_clients and not burners
     try:
         line = server.stdout.readline()
         if "uvms console:" not in line:
@@ -240,6 +245,9 @@ def bench_console(description: dict | str, scenario: str = "paper-sim", clients:
         from uvms.nodes import stop_processes
 
         stop_processes([server], timeout_s=20.0)
+        for b in burners:
+            b.kill()
+            b.wait()
         http.close()
         shutil.rmtree(work, ignore_errors=True)
     w, wo = result["with_clients"], result["without_clients"]

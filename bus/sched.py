@@ -9,7 +9,11 @@ the processes keep to their own CPUs:
 
 - the plant (``uvms sim`` in real time): ``SCHED_FIFO`` 50 on the first CPU;
 - the controller (``uvms controller``): ``SCHED_FIFO`` 49 on any CPU;
-- the console (``python -m uvms.server``): nice 10 on the last CPU.
+- the console (``python -m uvms.server``) on the last CPU: nice -5 (relative to the nice it was
+  started at) when the loops may be real time
+  (they then run above it whatever its nice, and it ranks above the machine's ordinary work, so
+  that a busy machine does not starve the pilot's telemetry), nice 10 when they may not (it then
+  yields to the loops at normal priority). :func:`console_nice`.
 
 ``SCHED_FIFO`` needs ``CAP_SYS_NICE`` or an ``rtprio`` limit (``ulimit -r``). Without either the
 process runs at normal priority and says once, on stderr, how to allow it; ``--rt-priority off``
@@ -30,12 +34,18 @@ import os
 import threading
 from dataclasses import dataclass
 
-__all__ = ["Scheduling", "cpu_set", "enter", "freeze_heap", "parse_rt_priority", "spin_s",
-           "PLANT_RT_PRIORITY", "CONTROLLER_RT_PRIORITY"]
+__all__ = ["Scheduling", "console_nice", "cpu_set", "enter", "freeze_heap", "parse_nice", "parse_rt_priority",
+           "realtime_permitted", "spin_s", "PLANT_RT_PRIORITY", "CONTROLLER_RT_PRIORITY", "CONSOLE_NICE_REALTIME",
+           "CONSOLE_NICE_SHARED"]
 
 PLANT_RT_PRIORITY = 50
 """The plant's SCHED_FIFO priority: above the controller, whose work it must not wait behind."""
 CONTROLLER_RT_PRIORITY = 49
+CONSOLE_NICE_REALTIME = -5
+"""The console's nice increment when the loops may run at SCHED_FIFO: above ordinary work (a test
+suite, a build, a browser), never above the loops, which no nice reaches."""
+CONSOLE_NICE_SHARED = 10
+"""The console's nice increment when the loops run at normal priority: below them, so that it yields."""
 
 _PR_SET_TIMERSLACK = 29
 
@@ -82,6 +92,60 @@ def parse_rt_priority(text: str) -> int | None:
     if not 1 <= n <= 99:
         raise ValueError(f"{n} is outside 1-99 (SCHED_FIFO priorities), or give off")
     return n
+
+
+def parse_nice(text: str) -> int | None:
+    """``--nice``: "auto" (None: :func:`console_nice` decides) or an increment -20..19 to this
+    process's nice. ValueError names the rule."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        raise ValueError("expected a nice increment -20..19, or auto") from None
+    if not -20 <= n <= 19:
+        raise ValueError(f"{n} is outside -20..19 (nice increments), or give auto")
+    return n
+
+
+def realtime_permitted() -> bool:
+    """Whether this process may use ``SCHED_FIFO`` (``CAP_SYS_NICE`` or an rtprio limit): asked of
+    a throwaway thread, so that this process's own scheduling stays as it is."""
+    if not hasattr(os, "SCHED_FIFO"):
+        return False
+    ok = [False]
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))  # 0: this thread (Linux)
+            ok[0] = True
+        except OSError:
+            pass
+
+    t = threading.Thread(target=probe, name="rt-probe")
+    t.start()
+    t.join()
+    return ok[0]
+
+
+def console_nice(increment: int | None, loops_realtime: bool | None = None) -> tuple[int, str | None]:
+    """Change the calling process's nice by ``increment`` for the console (None: auto,
+    :data:`CONSOLE_NICE_REALTIME` when ``loops_realtime`` (default: :func:`realtime_permitted`), else
+    :data:`CONSOLE_NICE_SHARED`), relative to the nice it was started at, so that ``nice -n 19 uvms
+    up`` is still obeyed. Returns ``(nice, note)``: ``note`` says why a raise was refused (a
+    negative increment needs ``CAP_SYS_NICE`` or a nice limit); the process then stays where it is."""
+    if increment is None:
+        if loops_realtime is None:
+            loops_realtime = realtime_permitted()
+        increment = CONSOLE_NICE_REALTIME if loops_realtime else CONSOLE_NICE_SHARED
+    now = os.getpriority(os.PRIO_PROCESS, 0)
+    if increment == 0:
+        return now, None
+    try:
+        return os.nice(increment), None
+    except OSError:
+        return now, (f"console: nice {increment:+d} refused (a raise needs CAP_SYS_NICE or a nice limit); "
+                     f"staying at nice {now} (--nice 0 silences this)")
 
 
 def cpu_set(spec: str, available: set[int] | None = None) -> set[int] | None:

@@ -170,9 +170,10 @@ def parser() -> argparse.ArgumentParser:
                    help="compress the telemetry frames (websocket permessage-deflate) for a thin link: "
                         "less bandwidth per client for more of the console's CPU, once per client and "
                         "frame (default off)")
-    p.add_argument("--nice", type=int, default=10, metavar="N",
-                   help="lower this process's CPU priority by N (default 10): on a shared machine the "
-                        "console yields to the real-time plant and controller; 0 keeps it")
+    p.add_argument("--nice", default="auto", metavar="N|auto",
+                   help="change this process's nice by N, -20..19 (default auto: -5 when the plant and "
+                        "controller may run at SCHED_FIFO, so that they run above it and it above the "
+                        "machine's ordinary work; +10 when they may not, so that it yields to them)")
     p.add_argument("--users", metavar="FILE", help="the users file (default $XDG_CONFIG_HOME/uvms/users.toml; "
                                                     "created with a one-time admin password when absent)")
     add_security_arguments(p)
@@ -253,7 +254,7 @@ def security_argv(args: argparse.Namespace) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from uvms.bus.sched import cpu_set
+    from uvms.bus.sched import console_nice, cpu_set, parse_nice
     from uvms.bus.session import bus_config_from_args
 
     from .description import load_description
@@ -266,9 +267,15 @@ def main(argv=None) -> int:
         cpus = cpu_set(args.cpu)
     except ValueError as e:
         p.error(f"--cpu {args.cpu!r}: {e}")
-    if args.nice > 0:
-        # the console is a best-effort consumer of telemetry: the control loop must not wait on it
-        os.nice(args.nice)
+    try:
+        nice = parse_nice(args.nice)
+    except ValueError as e:
+        p.error(f"--nice {args.nice!r}: {e}")
+    # below the control loops, above the machine's other work when the loops are real time
+    # (bus/sched.py): a busy machine must not starve the pilot's telemetry and e-stop
+    _, note = console_nice(nice)
+    if note:
+        print(f"uvms {note}", file=sys.stderr)
     if cpus is not None:
         os.sched_setaffinity(0, cpus)
     try:

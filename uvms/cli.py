@@ -144,7 +144,7 @@ def _cmd_bench_console(args: argparse.Namespace) -> int:
     from uvms.benchmarks import bench_console
 
     _print_json(bench_console(console_description(s), s.name, clients=args.clients, seconds=args.seconds,
-                             rounds=args.rounds, realtime=not args.no_realtime))
+                             rounds=args.rounds, realtime=not args.no_realtime, load=args.load))
     return EXIT_OK
 
 
@@ -190,6 +190,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
 def _add_bench(sub: Any) -> None:
     p = sub.add_parser("bench", help="measure the speed of the plant or the controller")
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
@@ -216,6 +226,9 @@ def _add_bench(sub: Any) -> None:
                    help="pairs of phases, run without/with, with/without, ... (default 2)")
     a.add_argument("--no-realtime", action="store_true",
                    help="plant and controller at normal priority (default: SCHED_FIFO when allowed)")
+    a.add_argument("--load", type=_nonnegative_int, default=0, metavar="N",
+                   help="a busy machine on purpose: N processes spinning at normal priority for the whole "
+                        "bench (default 0; the clients then run at normal priority too)")
     a.set_defaults(handler=_cmd_bench_console)
     a = kinds.add_parser("campaign", help="campaign runs per minute on the embedded Dask cluster, 1 worker and more, "
                                           "and the scaling efficiency (JSON)")

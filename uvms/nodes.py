@@ -320,11 +320,16 @@ def supervised_child() -> None:
 
 
 def console_command(desc: dict, port: int, busargs: Sequence[str], users_file: str | Path | None = None,
-                    console_args: Sequence[str] = ()) -> list[str]:
+                    console_args: Sequence[str] = (), realtime: bool = True) -> list[str]:
     """The console server's command line as ``up`` starts it: the robot description, the port,
-    the bus flags, the users file and ``console_args`` (its security flags, from ``uvms up``)."""
+    the bus flags, the users file and ``console_args`` (its security flags, from ``uvms up``).
+    ``realtime`` False (the loops at normal priority): the console yields to them (nice 10,
+    bus/sched.py), whatever this machine would allow."""
+    from uvms.bus.sched import CONSOLE_NICE_SHARED
+
+    nice = [] if realtime else ["--nice", str(CONSOLE_NICE_SHARED)]
     return [sys.executable, "-m", "uvms.server", "--description", json.dumps(desc), "--port", str(port),
-            *busargs, *(["--users", str(users_file)] if users_file else []), *console_args]
+            *busargs, *(["--users", str(users_file)] if users_file else []), *nice, *console_args]
 
 
 def stop_processes(procs, timeout_s: float = 10.0) -> None:
@@ -484,7 +489,7 @@ def up(scenario_ref: str, sets: list[str], bus: BusConfig, lockstep: bool, durat
         restarts = sorted((f.start_s, f.duration_s) for f in resolved.faults if f.kind == "controller-restart")
         with socket.socket() as probe:
             port = 8765 if probe.connect_ex(("127.0.0.1", 8765)) != 0 else free_port()
-        console = subprocess.Popen(console_command(desc, port, busargs, users_file, console_args),
+        console = subprocess.Popen(console_command(desc, port, busargs, users_file, console_args, realtime),
                                    env=env, stdout=subprocess.PIPE, text=True, preexec_fn=supervised_child)
         procs.append(console)
         listening = threading.Event()

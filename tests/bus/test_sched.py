@@ -14,7 +14,7 @@ import textwrap
 
 import pytest
 
-from uvms.bus.sched import Scheduling, cpu_set, parse_rt_priority
+from uvms.bus.sched import CONSOLE_NICE_REALTIME, CONSOLE_NICE_SHARED, Scheduling, cpu_set, parse_nice, parse_rt_priority
 
 LINUX = sys.platform.startswith("linux")
 
@@ -110,23 +110,75 @@ def test_off_means_normal_priority_and_says_nothing():
     assert got["cpus"] == sorted(os.sched_getaffinity(0))
 
 
-@pytest.mark.skipif(not LINUX, reason="SCHED_FIFO and prctl are Linux's")
-def test_a_refusal_runs_on_at_normal_priority_and_says_how_to_allow_it():
+def _unprivileged():
+    """Without CAP_SYS_NICE (root keeps the rest) and with rtprio and nice limits of 0."""
+    import ctypes
+    import ctypes.util
     import resource
 
-    def unprivileged():  # without CAP_SYS_NICE (root keeps the rest) and with an rtprio limit of 0
-        import ctypes
-        import ctypes.util
+    if os.geteuid() == 0:  # PR_CAPBSET_DROP CAP_SYS_NICE: the exec'd python lacks it
+        ctypes.CDLL(ctypes.util.find_library("c")).prctl(24, 23, 0, 0, 0)
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+    resource.setrlimit(resource.RLIMIT_NICE, (0, 0))
 
-        if os.geteuid() == 0:  # PR_CAPBSET_DROP CAP_SYS_NICE: the exec'd python lacks it
-            ctypes.CDLL(ctypes.util.find_library("c")).prctl(24, 23, 0, 0, 0)
-        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
 
+@pytest.mark.skipif(not LINUX, reason="SCHED_FIFO and prctl are Linux's")
+def test_a_refusal_runs_on_at_normal_priority_and_says_how_to_allow_it():
+    unprivileged = _unprivileged
     got = _child(_PROBE.format(prio=50, cpus="any"), preexec=unprivileged)
     assert got["policy"] == "normal" and got["thread"]["policy"] == 0
     note = got["note"]
     assert note.startswith("probe: real-time priority refused (SCHED_FIFO 50 needs CAP_SYS_NICE")
     assert "setcap cap_sys_nice+ep" in note and "limits.conf" in note and "--rt-priority off" in note
+
+
+def test_nice_values_are_parsed_strictly():
+    assert parse_nice("auto") is None and parse_nice("AUTO") is None
+    assert parse_nice("-20") == -20 and parse_nice("0") == 0 and parse_nice("19") == 19
+    for bad, why in (("-21", "-21 is outside -20..19"), ("20", "20 is outside -20..19"),
+                     ("low", "expected a nice increment -20..19, or auto")):
+        with pytest.raises(ValueError) as e:
+            parse_nice(bad)
+        assert why in str(e.value)
+
+
+_NICE_PROBE = """
+    import json, os, threading
+    from uvms.bus.sched import console_nice, realtime_permitted
+    permitted = realtime_permitted()
+    got = console_nice({requested})
+    seen = {{}}
+    def later():  # a thread made afterwards, as the console's server and Zenoh threads are
+        seen["nice"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    t = threading.Thread(target=later); t.start(); t.join()
+    print(json.dumps({{"permitted": permitted, "nice": got[0], "note": got[1], "policy": os.sched_getscheduler(0),
+                      "now": os.getpriority(os.PRIO_PROCESS, 0), "thread": seen["nice"]}}))
+"""
+
+
+@pytest.mark.skipif(not LINUX, reason="SCHED_FIFO and nice limits are Linux's")
+@pytest.mark.skipif(not _may_fifo() and not os.environ.get("CI"),
+                    reason="this user may not take SCHED_FIFO (no CAP_SYS_NICE, rtprio 0)")
+def test_the_console_ranks_above_ordinary_work_where_the_loops_may_be_real_time():
+    start = os.getpriority(os.PRIO_PROCESS, 0)  # the child starts at this test's nice
+    got = _child(_NICE_PROBE.format(requested=None))
+    assert got["permitted"] is True
+    want = max(-20, start + CONSOLE_NICE_REALTIME)
+    assert got["nice"] == got["now"] == got["thread"] == want and got["note"] is None
+    assert got["policy"] == 0  # the probe left the process itself at SCHED_OTHER
+
+
+@pytest.mark.skipif(not LINUX, reason="SCHED_FIFO and nice limits are Linux's")
+def test_the_console_yields_where_the_loops_may_not_be_real_time_and_a_refused_raise_is_said():
+    start = os.getpriority(os.PRIO_PROCESS, 0)
+    got = _child(_NICE_PROBE.format(requested=None), preexec=_unprivileged)
+    assert got["permitted"] is False
+    want = min(19, start + CONSOLE_NICE_SHARED)
+    assert got["nice"] == got["now"] == got["thread"] == want and got["note"] is None
+    got = _child(_NICE_PROBE.format(requested=-5), preexec=_unprivileged)
+    assert got["nice"] == got["now"] == start
+    assert got["note"] == ("console: nice -5 refused (a raise needs CAP_SYS_NICE or a nice limit); "
+                           f"staying at nice {start} (--nice 0 silences this)")
 
 
 def test_the_heap_is_frozen_before_a_loop():

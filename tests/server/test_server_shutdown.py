@@ -25,7 +25,7 @@ def test_two_interrupts_stop_the_console_cleanly(tmp_path):
     ep = f"tcp/127.0.0.1:{bus}"
     env = dict(os.environ, PYTHONUNBUFFERED="1", XDG_CONFIG_HOME=str(tmp_path / "cfg"))
     p = subprocess.Popen([sys.executable, "-m", "uvms.server", "--description", str(desc), "--port", str(port),
-                          "--recordings", str(tmp_path / "rec"), "--listen", ep, "--connect", ep, "--nice", "0"],
+                          "--recordings", str(tmp_path / "rec"), "--listen", ep, "--connect", ep, "--nice", "3"],
                          env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120  # a bound on a hang, not a timing assertion
@@ -40,6 +40,9 @@ def test_two_interrupts_stop_the_console_cleanly(tmp_path):
         mine = os.sched_getaffinity(0)
         # the console keeps to the last CPU by default (--cpu last): never the control loop's
         assert os.sched_getaffinity(p.pid) == ({max(mine)} if len(mine) >= 2 else mine)
+        # --nice 3: three below the nice it was started at (this test's), every thread of it
+        want = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)
+        assert {os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir(f"/proc/{p.pid}/task")} == {want}
         p.send_signal(signal.SIGINT)
         time.sleep(0.05)
         p.send_signal(signal.SIGINT)
@@ -58,3 +61,6 @@ def test_a_bad_console_cpu_is_refused_with_the_rule():
     r = subprocess.run([sys.executable, "-m", "uvms.server", "--description", "{}", "--cpu", "fast"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--cpu 'fast': expected a CPU number, first, last or any" in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, "-m", "uvms.server", "--description", "{}", "--nice", "25"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--nice '25': 25 is outside -20..19 (nice increments), or give auto" in r.stderr, r.stderr

@@ -88,3 +88,12 @@ def test_an_https_console_is_seen_listening(tmp_path):
     _forward_console(lines, out, started, seen)
     assert seen["url"] == "https://127.0.0.1:8765/"
     assert "uvms up: console at https://127.0.0.1:8765/" in out.getvalue()
+
+
+def test_the_console_yields_to_loops_that_run_at_normal_priority():
+    """``uvms up --no-realtime``: the loops are ordinary processes, so the console must rank below
+    them (nice 10) even where the machine would let it rank above ordinary work."""
+    cmd = console_command({"robot": "uvms"}, 8765, ["--robot", "uvms"], None, (), realtime=False)
+    assert server_parser().parse_args(cmd[3:]).nice == "10"
+    cmd = console_command({"robot": "uvms"}, 8765, ["--robot", "uvms"], None, ())
+    assert server_parser().parse_args(cmd[3:]).nice == "auto"
