@@ -51,6 +51,7 @@ is passed in and returned. No bus, no clock.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -249,6 +250,7 @@ class ApproachTelemetry:
     reason: str = ""
 
 
+@functools.lru_cache(maxsize=64)  # called with the same few (cut-off, period) pairs at every sample
 def _alpha(fc_hz: float, dt_s: float) -> float:
     return 1.0 if fc_hz <= 0 else float(1.0 - np.exp(-2.0 * np.pi * fc_hz * dt_s))
 
@@ -290,7 +292,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
 
     if state.phase in ("contact", "failed"):
         return tau_full, tel(state, np.zeros(6), zn, zn, 0.0, 0.0), state
-    if not np.all(np.isfinite(u)) or float(np.dot(inp.q_world_vehicle, inp.q_world_vehicle)) < 1e-12:
+    if not np.isfinite(u).all() or float(np.dot(inp.q_world_vehicle, inp.q_world_vehicle)) < 1e-12:
         new = replace(state, phase="failed", reason="a non-finite input: zero effort")
         return tau_full, tel(new, np.zeros(6), zn, zn, 0.0, 0.0, "failed"), new
     dt = P.dt_s
@@ -307,8 +309,9 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     # y, z: the start, kept within h of the law's start window around the path reference
     h = A.hold_window_fraction
     p_d = np.asarray(ref.p_d_m, dtype=float)
+    Ml, Mu = np.asarray(P.M_lower, dtype=float), np.asarray(P.M_upper, dtype=float)
     off0 = state.p_start_m[1:] - p_d
-    off = np.clip(off0, -h * np.asarray(P.M_lower[1:3]), h * np.asarray(P.M_upper[1:3]))
+    off = np.minimum(np.maximum(off0, -h * Ml[1:3]), h * Mu[1:3])  # clip (np.clip costs ~6 us a call)
     hold = p_d + off
     ff_yz = np.where(off != off0, np.asarray(ref.pdot_d_mps, dtype=float), 0.0)
     excess = state.yz_excess_m
@@ -322,7 +325,7 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     R_hold, o_excess = state.R_hold, state.o_excess
     if R_hold is None:
         e_o0 = orientation_error(state.R_start, R_d)
-        inside = bool(np.all((e_o0 > -h * np.asarray(P.M_lower[3:6])) & (e_o0 < h * np.asarray(P.M_upper[3:6])))
+        inside = bool(((e_o0 > -h * Ml[3:6]) & (e_o0 < h * Mu[3:6])).all()
                       and relative_cos(state.R_start, R_d) > COS_ORIENT_MIN)
         R_hold = state.R_start if inside else R_d
         o_excess = 0.0 if inside else _angle(state.R_start, R_hold)
@@ -330,13 +333,14 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
     # its geodesic, whatever the angle (the corrected eq. 9c's L is singular at 90 deg and, beyond,
     # would drive the tool on to the 180 deg where e_o vanishes)
     phi_hold = rotation_vector(R_e @ R_hold.T)
-    e_hold = np.r_[p_t[1:] - hold, phi_hold]
-    e = np.r_[f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1], orientation_error(R_e, R_d)]
+    e_hold = np.concatenate((p_t[1:] - hold, phi_hold))
+    e = np.empty(6)
+    e[0], e[1], e[2] = f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1]
+    e[3:] = orientation_error(R_e, R_d)
     room = 0.5 * (1.0 + h)  # the y, z errors the hand-over accepts: (h + 1) / 2 of the start window
-    yz_ok = bool(np.all((e[1:3] > -room * np.asarray(P.M_lower[1:3])) & (e[1:3] < room * np.asarray(P.M_upper[1:3]))))
+    yz_ok = bool(((e[1:3] > -room * Ml[1:3]) & (e[1:3] < room * Mu[1:3])).all())
     # and the orientation inside the law's own start window (rho(0) = 1), not half round
-    o_ok = bool(np.all((e[3:6] > -np.asarray(P.M_lower[3:6])) & (e[3:6] < np.asarray(P.M_upper[3:6])))
-                and relative_cos(R_e, R_d) > COS_ORIENT_MIN)
+    o_ok = bool(((e[3:6] > -Ml[3:6]) & (e[3:6] < Mu[3:6])).all() and relative_cos(R_e, R_d) > COS_ORIENT_MIN)
     elapsed = t - state.t0_s
     phase, reason, new_phase = state.phase, state.reason, None
     dwell, stop_since = state.dwell_since_s, state.stop_since_s
@@ -347,8 +351,8 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
             problem = f"force {f:.3g} N reached the ceiling f_max = {A.force_max_N:g} N"
         elif settled and v_n > A.speed_limit_mps:
             problem = f"tool speed toward the panel {v_n:.3g} m/s above the limit {A.speed_limit_mps:g} m/s"
-        elif settled and float(np.max(np.abs(e_hold[:2]))) > A.lateral_tolerance_m + excess:
-            problem = (f"the tool drifted {1e3 * float(np.max(np.abs(e_hold[:2]))):.0f} mm along the panel "
+        elif settled and max(abs(float(e_hold[0])), abs(float(e_hold[1]))) > A.lateral_tolerance_m + excess:
+            problem = (f"the tool drifted {1e3 * max(abs(float(e_hold[0])), abs(float(e_hold[1]))):.0f} mm along the panel "
                        f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
         elif settled and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance + o_excess:
             problem = (f"the tool's orientation drifted {float(np.linalg.norm(phi_hold)):.3g} rad from the "
@@ -384,8 +388,8 @@ def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: Co
         # turning back (the start outside the orientation window): turn first, then approach, so the
         # turn's sweep of the tool is not added to the approach speed
         turning = bool(o_excess) and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance
-        xr[0] = 0.0 if turning else A.speed_mps * float(np.clip((f_t - f) / f_t, -1.0, 1.0))
-        xr[1:3] = ff_yz + np.clip(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps, A.speed_mps)
+        xr[0] = 0.0 if turning else A.speed_mps * min(max((f_t - f) / f_t, -1.0), 1.0)
+        xr[1:3] = ff_yz + np.minimum(np.maximum(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps), A.speed_mps)
         w = -A.hold_gain_per_s * phi_hold  # omega_r, world axes: back along the geodesic
         wn = float(np.linalg.norm(w))
         xr[3:] = w if wn <= A.turn_rate_radps else w * (A.turn_rate_radps / wn)
@@ -447,9 +451,9 @@ def inner_loop(P: PPCParams, d_hat: np.ndarray, zr: np.ndarray, zf: np.ndarray, 
     tau = g * (zr - zf) + d_hat
     if tau_ff is not None:
         tau = tau + tau_ff
-    if not (ok and np.all(np.isfinite(tau)) and np.all(np.isfinite(zr))):
+    if not (ok and np.isfinite(tau).all() and np.isfinite(zr).all()):
         return np.zeros_like(tmax, dtype=float), d_hat, False
-    dn = np.clip(d_hat - P.dt_s * np.asarray(P.integral_gain) * (zf - zr), -np.asarray(P.integral_limit),
-                 np.asarray(P.integral_limit))
+    lim = np.asarray(P.integral_limit)
+    dn = np.minimum(np.maximum(d_hat - P.dt_s * np.asarray(P.integral_gain) * (zf - zr), -lim), lim)
     wind = ((tau >= tmax) & (dn > d_hat)) | ((tau <= -tmax) & (dn < d_hat))
-    return np.clip(tau, -tmax, tmax), np.where(wind, d_hat, dn), True
+    return np.minimum(np.maximum(tau, -tmax), tmax), np.where(wind, d_hat, dn), True

@@ -21,6 +21,8 @@ Scalar and 3x3 ``njit`` kernels are used by the PPC step; the public functions a
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -210,16 +212,16 @@ def relative_cos(R_a, R_b) -> float:
     own guard does (controller/ppc_kernel.py ``COS_ORIENT_MIN``).
     """
     Ra, Rb = _R3(R_a, "R_a"), _R3(R_b, "R_b")
-    return float(np.clip(0.5 * (np.sum(Ra * Rb) - 1.0), -1.0, 1.0))
+    return min(max(0.5 * (float((Ra * Rb).sum()) - 1.0), -1.0), 1.0)  # clip (np.clip: ~6 us a call)
 
 
 def rotation_vector(R) -> np.ndarray:
     """log of a rotation: phi (3,), rad, with R = exp(S(phi)), |phi| in [0, pi], for every rotation
     (at 180 deg the axis comes from the symmetric part, either sign being the same rotation)."""
     R = _R3(R, "R")
-    c = float(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0))
+    c = min(max(0.5 * (float(R[0, 0] + R[1, 1] + R[2, 2]) - 1.0), -1.0), 1.0)
     v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # sin(th) axis
-    s = float(np.linalg.norm(v))
+    s = math.sqrt(float(v @ v))
     th = float(np.arctan2(s, c))
     if th < 1e-9:
         return v  # first order: S(phi) = (R - R^T) / 2
