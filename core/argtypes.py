@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_number", "positive_seconds"]
+__all__ = ["int_at_least", "positive_number", "positive_seconds"]
 
 
 def _positive(text: str, what: str) -> float:
@@ -27,3 +27,18 @@ def positive_seconds(text: str) -> float:
 def positive_number(text: str) -> float:
     """A finite number > 0 (a factor, a rate)."""
     return _positive(text, "a number")
+
+
+def int_at_least(low: int):
+    """An argparse type: a whole number >= ``low`` (e.g. 1 for a count, 0 where 0 means none)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {text!r}")
+        return v
+
+    return parse

@@ -18,7 +18,7 @@ import ssl
 import sys
 from pathlib import Path
 
-from uvms.core.argtypes import positive_seconds
+from uvms.core.argtypes import int_at_least, positive_seconds
 
 __all__ = ["main", "parser", "serve", "add_security_arguments", "check_security_arguments",
            "security_argv", "SECURITY_FLAGS", "SNDBUF_BYTES", "AUDIT_MAX_BYTES", "AUDIT_KEEP"]
@@ -317,14 +317,7 @@ def _size(text: str) -> int:
     return v
 
 
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
+_count = int_at_least(1)
 
 
 _positive = positive_seconds
