@@ -141,11 +141,21 @@ def console_nice(increment: int | None, loops_realtime: bool | None = None) -> t
     now = os.getpriority(os.PRIO_PROCESS, 0)
     if increment == 0:
         return now, None
+    new = min(19, max(-20, now + increment))
+    # a nice is per thread on Linux: every thread there is (numpy's, say) and, inherited, every
+    # later one (the server's, Zenoh's)
     try:
-        return os.nice(increment), None
+        for tid in _threads():
+            os.setpriority(os.PRIO_PROCESS, tid, new)
     except OSError:
+        for tid in _threads():  # all or none
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, now)
+            except OSError:
+                pass
         return now, (f"console: nice {increment:+d} refused (a raise needs CAP_SYS_NICE or a nice limit); "
                      f"staying at nice {now} (--nice 0 silences this)")
+    return new, None
 
 
 def cpu_set(spec: str, available: set[int] | None = None) -> set[int] | None:

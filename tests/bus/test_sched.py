@@ -145,14 +145,19 @@ def test_nice_values_are_parsed_strictly():
 _NICE_PROBE = """
     import json, os, threading
     from uvms.bus.sched import console_nice, realtime_permitted
+    before = threading.Event(); done = threading.Event(); seen = {{}}
+    def earlier():  # a thread that exists before (numpy's OpenBLAS workers do)
+        before.set(); done.wait()
+        seen["before"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    t0 = threading.Thread(target=earlier); t0.start(); before.wait()
     permitted = realtime_permitted()
     got = console_nice({requested})
-    seen = {{}}
     def later():  # a thread made afterwards, as the console's server and Zenoh threads are
         seen["nice"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
     t = threading.Thread(target=later); t.start(); t.join()
+    done.set(); t0.join()
     print(json.dumps({{"permitted": permitted, "nice": got[0], "note": got[1], "policy": os.sched_getscheduler(0),
-                      "now": os.getpriority(os.PRIO_PROCESS, 0), "thread": seen["nice"]}}))
+                      "now": os.getpriority(os.PRIO_PROCESS, 0), "thread": seen["nice"], "before": seen["before"]}}))
 """
 
 
@@ -164,7 +169,7 @@ def test_the_console_ranks_above_ordinary_work_where_the_loops_may_be_real_time(
     got = _child(_NICE_PROBE.format(requested=None))
     assert got["permitted"] is True
     want = max(-20, start + CONSOLE_NICE_REALTIME)
-    assert got["nice"] == got["now"] == got["thread"] == want and got["note"] is None
+    assert got["nice"] == got["now"] == got["thread"] == got["before"] == want and got["note"] is None
     assert got["policy"] == 0  # the probe left the process itself at SCHED_OTHER
 
 
@@ -174,9 +179,9 @@ def test_the_console_yields_where_the_loops_may_not_be_real_time_and_a_refused_r
     got = _child(_NICE_PROBE.format(requested=None), preexec=_unprivileged)
     assert got["permitted"] is False
     want = min(19, start + CONSOLE_NICE_SHARED)
-    assert got["nice"] == got["now"] == got["thread"] == want and got["note"] is None
+    assert got["nice"] == got["now"] == got["thread"] == got["before"] == want and got["note"] is None
     got = _child(_NICE_PROBE.format(requested=-5), preexec=_unprivileged)
-    assert got["nice"] == got["now"] == start
+    assert got["nice"] == got["now"] == got["before"] == start
     assert got["note"] == ("console: nice -5 refused (a raise needs CAP_SYS_NICE or a nice limit); "
                            f"staying at nice {start} (--nice 0 silences this)")
 

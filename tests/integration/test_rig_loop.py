@@ -280,11 +280,22 @@ def offline_force(duration_s: float) -> np.ndarray:
     return run_closed_loop(plant_from_scenario(s, rng), ctrl, s, rng).columns["f_N"]
 
 
-def force_tracking(truth, t_from: float):
-    t = np.array([m.t_s for m in truth])
+def force_tracking(log, t_from: float):
+    """(t, f - f_d) from ``t_from`` on, from the stand-in's own log of every sample (its --log):
+    complete by construction, where the bus's Truth is an observation topic that drops under
+    congestion (bus/session.py `_QOS`, DROP)."""
+    m = log["t_s"] >= t_from - 1e-9
+    return log["t_s"][m], log["f_true_N"][m] - F_D
+
+
+def truth_matches_log(truth, log) -> int:
+    """Every Truth that arrived carries the true force the stand-in logged for its sample (the
+    log keeps 9 significant digits); returns how many were compared."""
+    k = np.array([m.seq for m in truth], dtype=int)
     f = np.array([m.f_true_N for m in truth])
-    m = t >= t_from
-    return t[m], f[m] - F_D
+    assert k.size and np.all(log["k"][k] == k), "the log is one row per sample, in order"
+    np.testing.assert_allclose(f, log["f_true_N"][k], rtol=1e-8, atol=1e-9)
+    return int(k.size)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -642,8 +653,11 @@ def test_rig_loop_tracks_the_force(tmp_path):
     n = int(round(duration / PERIOD_S)) + 1
     print(f"\nstand-in: {st}\nadapter: {rg}")
     # Truth is an observation topic: it drops under congestion rather than slow the loop
-    # (bus/session.py `_QOS`, DROP). A quiet machine loses none; CI on a loaded one lost 2 %.
-    assert st["samples"] == n and len(truth) >= 0.95 * n, (len(truth), n)
+    # (bus/session.py `_QOS`, DROP). A quiet machine loses none; CI on a loaded one lost 2 %, and
+    # one at a load of 10 lost 69 %. So the force is judged on the stand-in's log of every sample,
+    # and what came over the bus must agree with it.
+    log = loop.standin_log()
+    assert st["samples"] == n and log.size == n and truth_matches_log(truth, log) > 0, (len(truth), n)
     # the loop was closed through the adapter, the states answered by an armed, tracking
     # controller. Every odometry became a State but for two load effects: withheld (the joint
     # state or force it would carry older than the input timeout: a stand-in stalled for 0.1 s)
@@ -659,17 +673,16 @@ def test_rig_loop_tracks_the_force(tmp_path):
         [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:5]
     assert all(c.armed and c.mode == "tracking" for c in cmds)
     # the force: after 6 s (rho_f within 0.3 % of its floor) inside the steady envelope, and close
-    t, e = force_tracking(truth, 6.0)
-    assert t.size > 0.9 * (duration - 6.0) / PERIOD_S
+    t, e = force_tracking(log, 6.0)
+    assert t.size == int(round((duration - 6.0) / PERIOD_S)) + 1
     assert e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
     assert abs(e.mean()) < 0.25 and np.sqrt(np.mean(e ** 2)) < 0.3, (e.mean(), np.sqrt(np.mean(e ** 2)))
     # and it is the offline run's force (same scenario, period and seed: the adapter hands the
     # controller what the plant measured, exactly), up to the samples whose answer came late
     off = offline_force(duration)
-    f_bus = np.array([m.f_true_N for m in truth])
-    k_bus = np.array([m.seq for m in truth])
-    diff = np.abs(f_bus - off[k_bus])
-    late = k_bus * PERIOD_S >= 6.0
+    k_log = log["k"].astype(int)
+    diff = np.abs(log["f_true_N"] - off[k_log])
+    late = k_log * PERIOD_S >= 6.0
     print(f"\nrig loop vs offline: max |f - f_offline| {diff.max():.2e} N overall, {diff[late].max():.2e} N after 6 s, "
           f"mean {diff[late].mean():.2e} N")
     # (a sample whose answer came too late, or whose State was withheld, is stepped with the
@@ -724,8 +737,11 @@ def test_per_thruster_output_and_a_wrist_sensor_track_the_force(tmp_path):
     assert rg["withheld"] <= 0.01 * n and rg["states"] >= 0.8 * n and rg["commands"] >= 0.8 * n
     assert tel and all(m.controller_state == "armed" and not m.breach for m in tel), \
         [(m.t_s, m.controller_state, m.breach_channel) for m in tel if m.breach or m.controller_state != "armed"][:3]
-    t, e = force_tracking(truth, 6.0)
-    assert t.size > 0 and e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
+    log = loop.standin_log()
+    assert log.size == n and truth_matches_log(truth, log) > 0
+    t, e = force_tracking(log, 6.0)
+    assert t.size == int(round((duration - 6.0) / PERIOD_S)) + 1
+    assert e.min() > STEADY_LO and e.max() < STEADY_HI, (e.min(), e.max())
     u = np.array([m.data for _, m in thr])
     assert u.shape[1] == 4 and np.all(np.abs(u) <= 25.0) and np.any(u[:, 0] != u[:, 1])  # yaw used
     no_leftovers(*loop.procs)

@@ -480,8 +480,13 @@ def test_an_anonymous_flood_cannot_fill_the_audit_log(system):
     # the rule, whatever the machine's speed: a burst of 20, then 5 a second, while flooding
     allowed = 20 + 5.0 * (elapsed + 0.5) + 1
     assert 20 <= len(lines) <= min(allowed, n + 1), (len(lines), elapsed)
-    if n + 1 > allowed:  # the flood outran the allowance: what was left out is counted
-        assert "more anonymous refusals from 127.0.0.1 not logged" in lines[-1]["why"]
+    # what was left out is counted on the next line written (on a slow machine the allowance refills
+    # during the flood, so that line may be any one of them): nothing goes uncounted
+    left_out = [int(m.group(1)) for ln in lines
+                for m in [re.search(r"\((\d+) more anonymous refusals from 127\.0\.0\.1 not logged\)", ln["why"])] if m]
+    assert len(lines) + sum(left_out) >= n + 1, (len(lines), left_out)
+    if n + 1 > allowed:  # the flood outran the allowance
+        assert left_out, [ln["why"] for ln in lines[-3:]]
 
 
 def test_the_first_start_creates_admin_with_a_one_time_password_that_must_be_changed(tmp_path):
