@@ -12,7 +12,7 @@ the processes keep to their own CPUs:
 - the console (``python -m uvms.server``) on the last CPU: nice -5 (relative to the nice it was
   started at) when the loops may be real time
   (they then run above it whatever its nice, and it ranks above the machine's ordinary work, so
-  that a busy machine does not starve the pilot's telemetry), nice 10 when they may not (it then
+  that a busy machine does not starve the pilot's telemetry), +10 when they may not (it then
   yields to the loops at normal priority). :func:`console_nice`.
 
 ``SCHED_FIFO`` needs ``CAP_SYS_NICE`` or an ``rtprio`` limit (``ulimit -r``). Without either the
