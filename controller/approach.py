@@ -58,10 +58,9 @@ from typing import Literal
 
 import numpy as np
 
+from . import approach_kernel as K
 from .ppc import ControllerInput, PPCParams, measure_tool, pack_input
-from .ppc_kernel import COS_ORIENT_MIN, rot_filter, weighted_least_norm
 from .references import Reference
-from .transforms import orientation_error, relative_cos, rotation_vector
 
 __all__ = [
     "ApproachParams",
@@ -272,172 +271,101 @@ def approach_init(P: PPCParams, A: ApproachParams, inp: ControllerInput) -> Appr
                          np.zeros(n), q_nom)
 
 
+@functools.lru_cache(maxsize=64)  # one per (ApproachParams, control period): the same few at every sample
+def _packed(A: ApproachParams, dt_s: float) -> np.ndarray:
+    """The approach's scalars for controller/approach_kernel.py (its ``AP_*`` offsets; NaN: None)."""
+    ap = np.empty(K.N_AP)
+    nan = float("nan")
+    for i, v in ((K.AP_AF, _alpha(A.force_filter_hz, dt_s)), (K.AP_HOLD_FRAC, A.hold_window_fraction),
+                 (K.AP_SPEED, A.speed_mps), (K.AP_HOLD_GAIN, A.hold_gain_per_s), (K.AP_TURN_RATE, A.turn_rate_radps),
+                 (K.AP_TARGET_F, nan if A.target_force_N is None else A.target_force_N),
+                 (K.AP_F_MIN, A.force_min_N), (K.AP_F_MAX, A.force_max_N),
+                 (K.AP_MARGIN, nan if A.margin_N is None else A.margin_N), (K.AP_SPEED_LIMIT, A.speed_limit_mps),
+                 (K.AP_LATERAL_TOL, A.lateral_tolerance_m), (K.AP_ORIENT_TOL, A.orientation_tolerance),
+                 (K.AP_MAX_DIST, A.max_distance_m), (K.AP_MAX_TIME, A.max_time_s), (K.AP_SETTLE, A.settle_s),
+                 (K.AP_STOP_SPEED, A.stop_speed_mps), (K.AP_STOP_TIME, A.stop_time_s), (K.AP_DWELL, A.dwell_s)):
+        ap[i] = v
+    ap.setflags(write=False)
+    return ap
+
+
+_PHASE_CODE = {name: i for i, name in enumerate(K.PHASES)}
+
+
+def _none(v: float) -> float | None:
+    return None if math.isnan(v) else float(v)
+
+
+def _reason(A: ApproachParams, why: int, o: np.ndarray) -> str:
+    """The words of a phase change (controller/approach_kernel.py ``WHY_*``), for the pilot."""
+    f, excess, o_excess = o[K.O_F], o[K.O_EXCESS], o[K.O_O_EXCESS]
+    if why == K.WHY_FORCE_CEILING:
+        return f"force {f:.3g} N reached the ceiling f_max = {A.force_max_N:g} N"
+    if why == K.WHY_SPEED:
+        return f"tool speed toward the panel {o[K.O_V_N]:.3g} m/s above the limit {A.speed_limit_mps:g} m/s"
+    if why == K.WHY_DRIFT:
+        return (f"the tool drifted {1e3 * o[K.O_DRIFT]:.0f} mm along the panel "
+                f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
+    if why == K.WHY_ORIENTATION:
+        return (f"the tool's orientation drifted {o[K.O_PHI]:.3g} rad from the "
+                f"orientation held (tolerance {A.orientation_tolerance + o_excess:.3g} rad)")
+    if why == K.WHY_DISTANCE:
+        return f"no contact within {A.max_distance_m:g} m of travel"
+    if why == K.WHY_TIME:  # plus the way back along the panel, and the turn back when it must
+        return f"no contact within {A.max_time_s + excess / A.speed_mps + K.turn_time_s(A.turn_rate_radps, A.hold_gain_per_s, o_excess):.3g} s"
+    if why == K.WHY_CONTACT:
+        return (f"contact: force {f:.3g} N inside ({o[K.O_LO]:.3g}, {o[K.O_HI]:.3g}) N for {A.dwell_s:g} s, "
+                f"after {o[K.O_DIST] * 1e3:.0f} mm and {o[K.O_ELAPSED]:.2f} s")
+    if why == K.WHY_NONFINITE:
+        return "a non-finite input: zero effort"
+    return "a numerical failure in the approach law"
+
+
 def approach_step(P: PPCParams, A: ApproachParams, state: ApproachState, inp: ControllerInput, ref: Reference):
     """One sample of the approach: (tau (6 + n_j,), ApproachTelemetry, new ApproachState).
 
     tau = [F_body, T_body, tau_joints] as ``ppc_step``: finite and within +-tau_max; zero once
-    the phase is ``contact`` or ``failed`` (the node hands over or disarms)."""
-    n, nj, nv = P.n, P.kin.n_joints, len(P.vehicle_dofs)
-    tau_full = np.zeros(6 + nj)
-    t = float(inp.t_s)
-    u = np.asarray(pack_input(inp, ref))
-    lo, hi = contact_window(P, A, float(ref.f_d_N)) if np.isfinite(ref.f_d_N) else (np.nan, np.nan)
-    zn = np.zeros(n)
-
-    hold = np.full(2, np.nan)
-
-    def tel(st: ApproachState, e, ez, zr, v_n, dist, new=None):
-        return ApproachTelemetry(t if np.isfinite(t) else st.t0_s, e, ez, zr, st.f_filt_N, v_n, dist, (lo, hi),
-                                 hold, st.phase, new, st.reason)
-
+    the phase is ``contact`` or ``failed`` (the node hands over or disarms). The numerics are one
+    call of controller/approach_kernel.py; this function keeps the state and the words."""
+    n, nj = P.n, P.kin.n_joints
     if state.phase in ("contact", "failed"):
-        return tau_full, tel(state, np.zeros(6), zn, zn, 0.0, 0.0), state
-    if not np.isfinite(u).all() or float(np.dot(inp.q_world_vehicle, inp.q_world_vehicle)) < 1e-12:
-        new = replace(state, phase="failed", reason="a non-finite input: zero effort")
-        return tau_full, tel(new, np.zeros(6), zn, zn, 0.0, 0.0, "failed"), new
-    dt = P.dt_s
-    _, q, J, p_t, R_e, zeta = measure_tool(P.kin, P.vehicle_dofs, inp)
-    f = state.f_filt_N + _alpha(A.force_filter_hz, dt) * (float(inp.f_meas_N) - state.f_filt_N)
-    zf = state.zeta_filt + _alpha(P.velocity_filter_hz, dt) * (zeta - state.zeta_filt)
-    a_p = _alpha(P.pose_filter_hz, dt)
-    if a_p < 1.0:
-        p_t = state.p_filt_m + a_p * (p_t - state.p_filt_m)
-        R_e = rot_filter(state.R_filt, R_e, a_p)
-    v_tool = J @ zf
-    v_n = float(v_tool[0])
-    dist = float(p_t[0] - state.p_start_m[0])
-    # y, z: the start, kept within h of the law's start window around the path reference
-    h = A.hold_window_fraction
-    p_d = np.asarray(ref.p_d_m, dtype=float)
-    Ml, Mu = np.asarray(P.M_lower, dtype=float), np.asarray(P.M_upper, dtype=float)
-    off0 = state.p_start_m[1:] - p_d
-    off = np.minimum(np.maximum(off0, -h * Ml[1:3]), h * Mu[1:3])  # clip (np.clip costs ~6 us a call)
-    hold = p_d + off
-    ff_yz = np.where(off != off0, np.asarray(ref.pdot_d_mps, dtype=float), 0.0)
-    excess = state.yz_excess_m
-    if excess is None:
-        excess = float(np.max(np.abs(off0 - off)))
-    # the orientation: the start's, unless it is outside h of the law's orientation window, then the
-    # reference's (a start the drifting vehicle turned away: the law could not start there)
-    # (e_o vanishes at 180 deg as at 0: a tool turned half round, a wrist spun by a retract, has
-    # a small e_o; the angle, from relative_cos, tells them apart, as the law's own guard does)
-    R_d = np.asarray(ref.R_world_desired, dtype=float)
-    R_hold, o_excess = state.R_hold, state.o_excess
-    if R_hold is None:
-        e_o0 = orientation_error(state.R_start, R_d)
-        inside = bool(((e_o0 > -h * Ml[3:6]) & (e_o0 < h * Mu[3:6])).all()
-                      and relative_cos(state.R_start, R_d) > COS_ORIENT_MIN)
-        R_hold = state.R_start if inside else R_d
-        o_excess = 0.0 if inside else _angle(state.R_start, R_hold)
-    # the rotation from the held orientation to the tool's, world axes (rad): the turn back follows
-    # its geodesic, whatever the angle (the corrected eq. 9c's L is singular at 90 deg and, beyond,
-    # would drive the tool on to the 180 deg where e_o vanishes)
-    phi_hold = rotation_vector(R_e @ R_hold.T)
-    e_hold = np.concatenate((p_t[1:] - hold, phi_hold))
-    e = np.empty(6)
-    e[0], e[1], e[2] = f - ref.f_d_N, p_t[1] - ref.p_d_m[0], p_t[2] - ref.p_d_m[1]
-    e[3:] = orientation_error(R_e, R_d)
-    room = 0.5 * (1.0 + h)  # the y, z errors the hand-over accepts: (h + 1) / 2 of the start window
-    yz_ok = bool(((e[1:3] > -room * Ml[1:3]) & (e[1:3] < room * Mu[1:3])).all())
-    # and the orientation inside the law's own start window (rho(0) = 1), not half round
-    o_ok = bool(((e[3:6] > -Ml[3:6]) & (e[3:6] < Mu[3:6])).all() and relative_cos(R_e, R_d) > COS_ORIENT_MIN)
-    elapsed = t - state.t0_s
-    phase, reason, new_phase = state.phase, state.reason, None
-    dwell, stop_since = state.dwell_since_s, state.stop_since_s
-    if phase == "moving":
-        problem = None
-        settled = elapsed >= A.settle_s
-        if f >= A.force_max_N:
-            problem = f"force {f:.3g} N reached the ceiling f_max = {A.force_max_N:g} N"
-        elif settled and v_n > A.speed_limit_mps:
-            problem = f"tool speed toward the panel {v_n:.3g} m/s above the limit {A.speed_limit_mps:g} m/s"
-        elif settled and max(abs(float(e_hold[0])), abs(float(e_hold[1]))) > A.lateral_tolerance_m + excess:
-            problem = (f"the tool drifted {1e3 * max(abs(float(e_hold[0])), abs(float(e_hold[1]))):.0f} mm along the panel "
-                       f"from where it is held (tolerance {1e3 * (A.lateral_tolerance_m + excess):.0f} mm)")
-        elif settled and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance + o_excess:
-            problem = (f"the tool's orientation drifted {float(np.linalg.norm(phi_hold)):.3g} rad from the "
-                       f"orientation held (tolerance {A.orientation_tolerance + o_excess:.3g} rad)")
-        elif dist > A.max_distance_m:
-            problem = f"no contact within {A.max_distance_m:g} m of travel"
-        elif elapsed > A.max_time_s + excess / A.speed_mps + _turn_time_s(A, o_excess):
-            # plus the way back along the panel, and the turn back when it must
-            problem = f"no contact within {A.max_time_s + excess / A.speed_mps + _turn_time_s(A, o_excess):.3g} s"
-        if problem is not None:
-            phase, reason, new_phase, stop_since, dwell = "stopping", problem, "stopping", t, None
-        elif lo < f < hi and yz_ok and o_ok:
-            if dwell is None:
-                dwell = t
-            if t - dwell >= A.dwell_s - 1e-12:
-                phase, new_phase = "contact", "contact"
-                reason = (f"contact: force {f:.3g} N inside ({lo:.3g}, {hi:.3g}) N for {A.dwell_s:g} s, "
-                          f"after {dist * 1e3:.0f} mm and {elapsed:.2f} s")
-        else:
-            dwell = None
-    elif phase == "stopping":
-        if float(np.linalg.norm(v_tool[:3])) < A.stop_speed_mps or t - (stop_since or t) >= A.stop_time_s:
-            phase, new_phase = "failed", "failed"
-    new_state = ApproachState(state.t0_s, phase, f, zf, p_t, R_e, state.p_start_m, state.R_start, state.d_hat,
-                              state.q_nom, dwell, stop_since, reason, excess, R_hold, o_excess)
-    if phase in ("contact", "failed"):
-        return tau_full, tel(new_state, e, zn, zn, v_n, dist, new_phase), new_state
-    # --- the task-space reference velocity
-    xr = np.zeros(6)
-    ok = True
-    if phase == "moving":
-        f_t = A.target_force_N if A.target_force_N is not None else 0.5 * (lo + hi)
-        # turning back (the start outside the orientation window): turn first, then approach, so the
-        # turn's sweep of the tool is not added to the approach speed
-        turning = bool(o_excess) and float(np.linalg.norm(phi_hold)) > A.orientation_tolerance
-        xr[0] = 0.0 if turning else A.speed_mps * min(max((f_t - f) / f_t, -1.0), 1.0)
-        xr[1:3] = ff_yz + np.minimum(np.maximum(-A.hold_gain_per_s * e_hold[:2], -A.speed_mps), A.speed_mps)
-        w = -A.hold_gain_per_s * phi_hold  # omega_r, world axes: back along the geodesic
-        wn = float(np.linalg.norm(w))
-        xr[3:] = w if wn <= A.turn_rate_radps else w * (A.turn_rate_radps / wn)
-        winv = 1.0 / np.asarray(P.pinv_weights)
-        zr, okw = weighted_least_norm(J, winv, xr, np.zeros(n))
-        ok = ok and okw
-        if ok and P.posture_gain > 0:  # the posture task through its own (vehicle-cheap) projector
-            zp = np.zeros(n)
-            zp[nv:] = -P.posture_gain * (q - state.q_nom)
-            # no faster than the turn: an arm far from its posture (a wrist spun by 2.5 rad) would
-            # otherwise sweep the tool faster than the turn's bound while the vehicle follows
-            zmax = float(np.max(np.abs(zp[nv:])))
-            if zmax > A.turn_rate_radps:
-                zp[nv:] *= A.turn_rate_radps / zmax
-            zpn, okp = weighted_least_norm(J, 1.0 / np.asarray(P.posture_weights), np.zeros(6), zp)
-            if okp:
-                zr = zr + zpn
-        if ok and P.vehicle_compensation > 0 and nv > 0:  # the arm cancels the vehicle's velocity error
-            rv = J[:, :nv] @ (zf[:nv] - zr[:nv])
-            Ja = J[:, nv:]
-            W = np.asarray(P.compensation_row_weights)
-            M = Ja.T @ (W[:, None] * Ja) + 1e-9 * np.eye(nj)
-            zr = zr.copy()
-            zr[nv:] -= P.vehicle_compensation * np.linalg.solve(M, Ja.T @ (W * rv))
-    else:  # stopping: damp the velocity to zero
-        zr = np.zeros(n)
-    tau_ff = f * J[0] if P.contact_feedforward else None
-    tau, d_hat, ok = inner_loop(P, state.d_hat, zr, zf, tau_ff, ok)
-    if not ok:
-        new_state = replace(new_state, phase="failed", reason="a numerical failure in the approach law")
-        return tau_full, tel(new_state, e, zn, zn, v_n, dist, "failed"), new_state
-    tau_full[list(P.vehicle_dofs)] = tau[:nv]
-    tau_full[6:] = tau[nv:]
-    new_state = replace(new_state, d_hat=d_hat)
-    return tau_full, tel(new_state, e, zf - zr, zr, v_n, dist, new_phase), new_state
-
-
-def _turn_time_s(A: ApproachParams, angle_rad: float) -> float:
-    """s the time guard allows for turning back ``angle_rad``: at the rate cap, then 5 time
-    constants of the hold gain (0 when there is no turn)."""
-    if not angle_rad:
-        return 0.0
-    return angle_rad / A.turn_rate_radps + 5.0 / A.hold_gain_per_s
-
-
-def _angle(R_a, R_b) -> float:
-    """rad, the angle of the rotation between two orientations, in [0, pi]."""
-    return float(np.arccos(relative_cos(R_a, R_b)))
+        zn = np.zeros(n)
+        lo, hi = contact_window(P, A, float(ref.f_d_N)) if math.isfinite(ref.f_d_N) else (np.nan, np.nan)
+        t = float(inp.t_s)
+        return np.zeros(6 + nj), ApproachTelemetry(t if math.isfinite(t) else state.t0_s, np.zeros(6), zn, zn,
+                                                   state.f_filt_N, 0.0, 0.0, (lo, hi), np.full(2, np.nan),
+                                                   state.phase, None, state.reason), state
+    kin = P.kin
+    nan = float("nan")
+    ms = np.array((_PHASE_CODE[state.phase], state.t0_s, state.f_filt_N,
+                   nan if state.dwell_since_s is None else state.dwell_since_s,
+                   nan if state.stop_since_s is None else state.stop_since_s,
+                   nan if state.yz_excess_m is None else state.yz_excess_m,
+                   nan if state.o_excess is None else state.o_excess))
+    has_hold = state.R_hold is not None
+    o, tau, e, ez, zr, hold, zf, p_f, R_f, d_hat, R_hold = K.approach_kernel(
+        P._sc, P._ch, P._dv, P._vidx, kin.dh, kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool,
+        _packed(A, P.dt_s), pack_input(inp, ref), ms, state.zeta_filt, state.p_filt_m, state.R_filt,
+        state.p_start_m, state.R_start, state.R_hold if has_hold else state.R_start, has_hold, state.d_hat,
+        state.q_nom)
+    why = int(o[K.O_WHY])
+    window = (float(o[K.O_LO]), float(o[K.O_HI]))
+    if why == K.WHY_NONFINITE:
+        new = replace(state, phase="failed", reason=_reason(A, why, o))
+        zn = np.zeros(n)
+        return tau, ApproachTelemetry(float(o[K.O_T_TEL]), e, zn, zn, new.f_filt_N, 0.0, 0.0, window, hold,
+                                      "failed", "failed", new.reason), new
+    phase = K.PHASES[int(o[K.O_PHASE])]
+    new_phase = None if o[K.O_NEW_PHASE] < 0 else K.PHASES[int(o[K.O_NEW_PHASE])]
+    reason = state.reason
+    if why != K.WHY_NONE:
+        reason = _reason(A, why, o)
+    new_state = ApproachState(state.t0_s, phase, float(o[K.O_F]), zf, p_f, R_f, state.p_start_m, state.R_start,
+                              d_hat, state.q_nom, _none(o[K.O_DWELL]), _none(o[K.O_STOP_SINCE]), reason,
+                              float(o[K.O_EXCESS]), R_hold, float(o[K.O_O_EXCESS]))
+    tel = ApproachTelemetry(float(o[K.O_T_TEL]), e, ez, zr, new_state.f_filt_N, float(o[K.O_V_N]),
+                            float(o[K.O_DIST]), window, hold, phase, new_phase, reason)
+    return tau, tel, new_state
 
 
 def inner_loop(P: PPCParams, d_hat: np.ndarray, zr: np.ndarray, zf: np.ndarray, tau_ff: np.ndarray | None = None,
@@ -445,15 +373,9 @@ def inner_loop(P: PPCParams, d_hat: np.ndarray, zr: np.ndarray, zf: np.ndarray, 
     """The hardened level II linearised (the approach's and the hold's inner loop): (tau (n,),
     new d_hat (n,), ok). tau = g (zeta_r - zeta) + d_hat (+ tau_ff), g = 4 K_zeta / rho_zeta_inf^2
     (the level-II law's linear gain at xi_zeta = 0), the bounded integral d_hat with anti-windup,
-    clamped at +-tau_max. ``ok`` False (or a non-finite result): tau is zero and d_hat unchanged."""
-    g = 4.0 * np.asarray(P.K_zeta) / np.asarray(P.rho_zeta_inf) ** 2
-    tmax = np.asarray(P.tau_max)
-    tau = g * (zr - zf) + d_hat
-    if tau_ff is not None:
-        tau = tau + tau_ff
-    if not (ok and np.isfinite(tau).all() and np.isfinite(zr).all()):
-        return np.zeros_like(tmax, dtype=float), d_hat, False
-    lim = np.asarray(P.integral_limit)
-    dn = np.minimum(np.maximum(d_hat - P.dt_s * np.asarray(P.integral_gain) * (zf - zr), -lim), lim)
-    wind = ((tau >= tmax) & (dn > d_hat)) | ((tau <= -tmax) & (dn < d_hat))
-    return np.minimum(np.maximum(tau, -tmax), tmax), np.where(wind, d_hat, dn), True
+    clamped at +-tau_max. ``ok`` False (or a non-finite result): tau is zero and d_hat unchanged.
+    (controller/approach_kernel.py ``inner_loop_kernel``.)"""
+    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    use_ff = tau_ff is not None
+    return K.inner_loop_kernel(P._dv, P.dt_s, f(d_hat), f(zr), f(zf), f(tau_ff) if use_ff else f(zr), use_ff,
+                               bool(ok))

@@ -21,8 +21,6 @@ Scalar and 3x3 ``njit`` kernels are used by the PPC step; the public functions a
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
@@ -110,6 +108,45 @@ def _epsilon_zeta(xi):
 def _R_zeta(xi):
     """Eq. (25): 2 / (1 - xi^2), which *is* d(eq. 22)/d(xi) (no erratum at the second level)."""
     return 2.0 / (1.0 - xi * xi)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _relative_cos(R_a, R_b):
+    """(tr(R_b^T R_a) - 1) / 2 clipped to [-1, 1]: see ``relative_cos``."""
+    s = 0.0
+    for i in range(3):
+        for j in range(3):
+            s += R_a[i, j] * R_b[i, j]
+    return min(max(0.5 * (s - 1.0), -1.0), 1.0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _rotation_vector(R):
+    """log of a rotation, phi (3,): see ``rotation_vector``."""
+    c = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
+    v = np.empty(3)  # sin(th) axis
+    v[0] = 0.5 * (R[2, 1] - R[1, 2])
+    v[1] = 0.5 * (R[0, 2] - R[2, 0])
+    v[2] = 0.5 * (R[1, 0] - R[0, 1])
+    s = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    th = np.arctan2(s, c)
+    if th < 1e-9:
+        return v  # first order: S(phi) = (R - R^T) / 2
+    if th < np.pi - 1e-6:
+        return (th / s) * v
+    # near pi: R ~ 2 a a^T - I, the axis from the largest diagonal of (R + I) / 2, signed by v
+    i = 0
+    for k in range(1, 3):
+        if R[k, k] > R[i, i]:
+            i = k
+    a = np.empty(3)
+    for k in range(3):
+        a[k] = 0.5 * (R[k, i] + (1.0 if k == i else 0.0))
+    a /= np.sqrt(max(0.5 * (R[i, i] + 1.0), 1e-300))
+    a /= np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < 0:
+        a = -a
+    return th * a
 
 
 # ----------------------------------------------------------------------------------------------
@@ -211,30 +248,13 @@ def relative_cos(R_a, R_b) -> float:
     e_o (8c) is blind near 180 deg (it vanishes there as at 0); this tells them apart, as the law's
     own guard does (controller/ppc_kernel.py ``COS_ORIENT_MIN``).
     """
-    Ra, Rb = _R3(R_a, "R_a"), _R3(R_b, "R_b")
-    return min(max(0.5 * (float((Ra * Rb).sum()) - 1.0), -1.0), 1.0)  # clip (np.clip: ~6 us a call)
+    return float(_relative_cos(_R3(R_a, "R_a"), _R3(R_b, "R_b")))
 
 
 def rotation_vector(R) -> np.ndarray:
     """log of a rotation: phi (3,), rad, with R = exp(S(phi)), |phi| in [0, pi], for every rotation
     (at 180 deg the axis comes from the symmetric part, either sign being the same rotation)."""
-    R = _R3(R, "R")
-    c = min(max(0.5 * (float(R[0, 0] + R[1, 1] + R[2, 2]) - 1.0), -1.0), 1.0)
-    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # sin(th) axis
-    s = math.sqrt(float(v @ v))
-    th = float(np.arctan2(s, c))
-    if th < 1e-9:
-        return v  # first order: S(phi) = (R - R^T) / 2
-    if th < np.pi - 1e-6:
-        return th / s * v
-    # near pi: R ~ 2 a a^T - I, the axis from the largest diagonal of (R + I) / 2, signed by v
-    B = 0.5 * (R + np.eye(3))
-    i = int(np.argmax(np.diag(B)))
-    a = B[:, i] / np.sqrt(max(B[i, i], 1e-300))
-    a /= np.linalg.norm(a)
-    if float(a @ v) < 0:
-        a = -a
-    return th * a
+    return _rotation_vector(_R3(R, "R"))
 
 
 #: Short names of the paper's symbols: e_o of eq. (8c) and L of eq. (10).
