@@ -34,6 +34,7 @@ __all__ = [
     "rot_to_rpy",
     "tool_pose",
     "tool_pose_body",
+    "tool_rotations_body",
     "jacobian",
 ]
 
@@ -255,6 +256,24 @@ def tool_pose_body(kin: ArmKinematics, q_joints) -> tuple[np.ndarray, np.ndarray
     """(r_body_tool_m (3,), R_body_tool (3, 3)): the tool pose relative to CO, in body axes."""
     p, R, _, _ = _fk_kernel(kin.dh, kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, _q(kin, q_joints))
     return p, R
+
+
+@nb.njit(cache=True)
+def _tool_rotations_kernel(dh, r_b0, R_b0, R_nt, Q):
+    """R_body_tool (n, 3, 3) of the joint angles Q (n, n_joints), row by row (``_fk_kernel``)."""
+    out = np.empty((Q.shape[0], 3, 3))
+    for k in range(Q.shape[0]):
+        _, R, _, _ = _fk_kernel(dh, r_b0, R_b0, R_nt, Q[k].copy())
+        out[k] = R
+    return out
+
+
+def tool_rotations_body(kin: ArmKinematics, q_joints) -> np.ndarray:
+    """R_body_tool (n, 3, 3) for many joint vectors ``q_joints`` (n, n_joints)."""
+    Q = np.ascontiguousarray(q_joints, dtype=np.float64)
+    if Q.ndim != 2 or Q.shape[1] != kin.n_joints:
+        raise ValueError(f"q_joints: expected shape (n, {kin.n_joints}), got {Q.shape}")
+    return _tool_rotations_kernel(kin.dh, kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, Q)
 
 
 def tool_pose(kin: ArmKinematics, p_world_vehicle, R_world_body, q_joints) -> tuple[np.ndarray, np.ndarray]:

@@ -17,3 +17,6 @@ class Law:
     init: Callable
     step: Callable
     vehicle_dofs: tuple[int, ...]
+    #: the law is controller/ppc.py's as it stands (``params`` a PPCParams, ``step`` its
+    #: ``ppc_step``): the offline loop may then run it inside its compiled body (uvms/loop_kernel.py)
+    ppc_kernel: bool = False

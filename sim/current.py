@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 CURRENT_MODELS = ("none", "constant", "sine", "gauss-markov")
@@ -84,23 +85,70 @@ def initial_current_state(params: CurrentParams, rng: np.random.Generator) -> Cu
     return CurrentState(v_world_mps=mean + np.array(params.std_mps) * rng.standard_normal(3))
 
 
+#: the models' codes in ``current_vector`` (CURRENT_MODELS' order)
+CM_NONE, CM_CONSTANT, CM_SINE, CM_GAUSS_MARKOV = range(4)
+#: offsets of ``current_vector``: the model's code, the mean (3), the sine's amplitude (3), its
+#: period, the Gauss-Markov std (3) and time constant
+CV_MODEL, CV_MEAN, CV_AMP, CV_PERIOD, CV_STD, CV_TAU = 0, 1, 4, 7, 8, 11
+N_CV = 12
+
+_CURRENT_CACHE: dict[int, tuple] = {}  # id -> (params, packed)
+
+
+def current_vector(params: CurrentParams) -> np.ndarray:
+    """``params`` packed for the kernels below (``CV_*`` offsets)."""
+    hit = _CURRENT_CACHE.get(id(params))
+    if hit is not None and hit[0] is params:
+        return hit[1]
+    v = np.empty(N_CV)
+    v[CV_MODEL] = CURRENT_MODELS.index(params.model)
+    v[CV_MEAN:CV_MEAN + 3] = params.velocity_mps
+    v[CV_AMP:CV_AMP + 3] = params.amplitude_mps
+    v[CV_PERIOD] = params.period_s
+    v[CV_STD:CV_STD + 3] = params.std_mps
+    v[CV_TAU] = params.time_constant_s
+    v.setflags(write=False)
+    if len(_CURRENT_CACHE) > 256:
+        _CURRENT_CACHE.clear()
+    _CURRENT_CACHE[id(params)] = (params, v)
+    return v
+
+
+@nb.njit(cache=True)
+def current_world_kernel(cv, t_s, v_state):
+    """(v_world_mps (3,), a_world_mps2 (3,)) at ``t_s``: see ``current_world``."""
+    model = int(cv[CV_MODEL])
+    if model == CM_SINE:
+        amp = cv[CV_AMP:CV_AMP + 3].copy()
+        w = 2.0 * math.pi / cv[CV_PERIOD]
+        return amp * math.sin(w * t_s), amp * (w * math.cos(w * t_s))
+    if model == CM_CONSTANT:
+        return cv[CV_MEAN:CV_MEAN + 3].copy(), np.zeros(3)
+    if model == CM_GAUSS_MARKOV:
+        v = v_state.copy()
+        # The drift part of dv = -(v - mean)/T dt + sigma dW: the white-noise part has no
+        # derivative, and the process is held constant between advance_current calls anyway.
+        return v, -(v - cv[CV_MEAN:CV_MEAN + 3]) / cv[CV_TAU]
+    return np.zeros(3), np.zeros(3)
+
+
+@nb.njit(cache=True)
+def advance_current_kernel(cv, v_state, dt_s, rng):
+    """The Gauss-Markov state after dt_s (``advance_current``); the others' state as it is."""
+    if int(cv[CV_MODEL]) != CM_GAUSS_MARKOV:
+        return v_state
+    phi = math.exp(-dt_s / cv[CV_TAU])
+    mean = cv[CV_MEAN:CV_MEAN + 3]
+    kick = cv[CV_STD:CV_STD + 3] * math.sqrt(max(1.0 - phi * phi, 0.0))
+    return mean + phi * (v_state - mean) + kick * rng.standard_normal(3)
+
+
 def current_world(
     t_s: float, params: CurrentParams, state: CurrentState
 ) -> tuple[np.ndarray, np.ndarray]:
     """(v_world_mps (3,), a_world_mps2 (3,)): fluid velocity and its time derivative at t_s."""
-    model = params.model
-    if model == "sine":
-        amp = np.array(params.amplitude_mps)
-        w = 2.0 * math.pi / params.period_s
-        return amp * math.sin(w * t_s), amp * (w * math.cos(w * t_s))
-    if model == "constant":
-        return np.array(params.velocity_mps), np.zeros(3)
-    if model == "gauss-markov":
-        v = np.array(state.v_world_mps, dtype=float)
-        # The drift part of dv = -(v - mean)/T dt + sigma dW: the white-noise part has no
-        # derivative, and the process is held constant between advance_current calls anyway.
-        return v, -(v - np.array(params.velocity_mps)) / params.time_constant_s
-    return np.zeros(3), np.zeros(3)
+    return current_world_kernel(current_vector(params), float(t_s),
+                                np.ascontiguousarray(state.v_world_mps, dtype=np.float64))
 
 
 def advance_current(
@@ -114,10 +162,16 @@ def advance_current(
     """
     if params.model != "gauss-markov":
         return state
-    phi = math.exp(-float(dt_s) / params.time_constant_s)
-    mean = np.array(params.velocity_mps)
-    std = np.array(params.std_mps)
-    x = np.asarray(state.v_world_mps, dtype=float)
-    kick = std * math.sqrt(max(1.0 - phi * phi, 0.0))
-    x_next = mean + phi * (x - mean) + kick * rng.standard_normal(3)
-    return CurrentState(v_world_mps=x_next)
+    x = np.ascontiguousarray(state.v_world_mps, dtype=np.float64)
+    return CurrentState(v_world_mps=advance_current_kernel(current_vector(params), x, float(dt_s), rng))
+
+
+@nb.njit(cache=True)
+def current_velocities(cv, t_s, v_states):
+    """(n, 3) current velocities at the times ``t_s`` (n,) from the process states (n, 3): the
+    first output of ``current_world_kernel`` at each (a run's logged ``v_c`` columns)."""
+    out = np.empty((t_s.shape[0], 3))
+    for k in range(t_s.shape[0]):
+        v, _ = current_world_kernel(cv, t_s[k], v_states[k].copy())
+        out[k, :] = v
+    return out

@@ -13,9 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from uvms.core.rotations import rpy_to_quat
-from uvms.sim.current import CurrentParams, CurrentState, advance_current, current_world
+from uvms.sim.current import (
+    CurrentParams,
+    CurrentState,
+    advance_current,
+    advance_current_kernel,
+    current_vector,
+    current_world,
+    current_world_kernel,
+)
 from uvms.sim.dynamics import (
     S_EXP,
     S_G,
@@ -166,15 +175,42 @@ class StepConfig:
 _ALLOC_CACHE: dict[int, tuple] = {}  # per model: unit weights, actuated mask (hot path)
 
 
-def allocate_thrusters(model: PlantModel, tau_body, weights=None) -> np.ndarray:
-    """Thruster commands for a body wrench demand (weighted pseudo-inverse + redistribution)."""
+def _allocation_inputs(model: PlantModel, weights=None) -> tuple[np.ndarray, np.ndarray]:
+    """(weights (N,), actuated mask (6,)) for ``allocate``: unit weights unless given."""
     cached = _ALLOC_CACHE.get(id(model))
     if cached is None or cached[2] is not model:
         cached = (np.ones(model.n_thrusters),
                   np.ascontiguousarray(model.params.thrusters.actuated_dofs, dtype=float), model)
         _ALLOC_CACHE[id(model)] = cached
-    w = cached[0] if weights is None else np.asarray(weights, float)
-    return allocate(tau_body, model.B_thr, w, model.thr_min_N, model.thr_max_N, cached[1])
+    return (cached[0] if weights is None else np.ascontiguousarray(weights, dtype=float)), cached[1]
+
+
+def allocate_thrusters(model: PlantModel, tau_body, weights=None) -> np.ndarray:
+    """Thruster commands for a body wrench demand (weighted pseudo-inverse + redistribution)."""
+    w, actuated = _allocation_inputs(model, weights)
+    return allocate(tau_body, model.B_thr, w, model.thr_min_N, model.thr_max_N, actuated)
+
+
+@njit(cache=True)
+def plant_step_kernel(t_s, x, tau_cmd, physics_step_s, substeps, B_thr, weights, thr_min, thr_max, actuated, m,
+                      cv, v_current, rng):
+    """One control period without actuator faults (``plant_step``, whose doc has the model) on
+    arrays: (t_s + dt, x, u_thr_cmd (N,), tau_joint_cmd (n,), the current's state (3,), contact (7,)).
+    ``cv``: the current's parameters (sim/current.py ``current_vector``)."""
+    n = tau_cmd.shape[0] - 6
+    tau = tau_cmd.copy()
+    total = 0.0
+    for i in range(tau.shape[0]):
+        total += tau[i]
+    if not np.isfinite(total):
+        tau = np.zeros(6 + n)
+    u_cmd = allocate(tau[:6].copy(), B_thr, weights, thr_min, thr_max, actuated)
+    tau_j = tau[6:].copy()
+    vc, ac = current_world_kernel(cv, t_s, v_current)
+    c = np.zeros(7)
+    x_new = rk4_steps(t_s, x, physics_step_s, substeps, u_cmd, tau_j, vc, ac, m, c)
+    dt = physics_step_s * substeps
+    return t_s + dt, x_new, u_cmd, tau_j, advance_current_kernel(cv, v_current, dt, rng), c
 
 
 def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
@@ -186,21 +222,27 @@ def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
     plant node drops such a command as a bad message before it gets here, sim/node.py). The faults of ``cfg.faults`` active at
     ``state.t_s`` change what the actuators do (sim/faults.py): the allocator does not know
     them, as on a real vehicle; a jammed joint is held at its angle after every physics step.
+    Without actuator faults the period is one call of :func:`plant_step_kernel`.
     """
     n = model.n_joints
     tau = np.array(tau_cmd, dtype=float)  # a private copy, C-contiguous
     if tau.shape != (6 + n,) or not np.isfinite(tau.sum()):
         tau = np.zeros(6 + n)
+    plan = cfg.faults
+    if not plan.actuators:
+        w, actuated = _allocation_inputs(model, cfg.thruster_weights)
+        v0 = state.current.v_world_mps
+        t, x, u_cmd, tau_j, v, c = plant_step_kernel(
+            state.t_s, state.x, tau, cfg.physics_step_s, cfg.substeps, model.B_thr, w, model.thr_min_N,
+            model.thr_max_N, actuated, model.kernel, current_vector(current_params),
+            np.ascontiguousarray(v0, dtype=np.float64), rng)
+        cur = state.current if current_params.model != "gauss-markov" else CurrentState(v_world_mps=v)
+        return PlantState(t_s=t, x=x, u_thr_cmd_N=u_cmd, tau_joint_cmd_Nm=tau_j, current=cur, contact=c)
     u_cmd = allocate_thrusters(model, tau[:6], cfg.thruster_weights)
     tau_j = tau[6:]
     vc, ac = current_world(state.t_s, current_params, state.current)
     c = np.zeros(7)
-    plan = cfg.faults
-    if plan.actuators:
-        x = _step_with_faults(model, state, plan, cfg, u_cmd, tau_j, vc, ac, c)
-    else:
-        x = rk4_steps(state.t_s, state.x, cfg.physics_step_s, cfg.substeps, u_cmd, tau_j, vc, ac,
-                      model.kernel, c)
+    x = _step_with_faults(model, state, plan, cfg, u_cmd, tau_j, vc, ac, c)
     dt = cfg.physics_step_s * cfg.substeps
     cur = advance_current(current_params, state.current, dt, rng)
     return PlantState(t_s=state.t_s + dt, x=x, u_thr_cmd_N=u_cmd, tau_joint_cmd_Nm=tau_j,

@@ -99,7 +99,7 @@ from uvms.bus.sensing import (
     UsblFix,
 )
 from uvms.core.config import Finite, NonNegative, Positive, _array, _bounded, _num, _rule, _rules, _Section
-from uvms.sim.sensors import SENSOR_KINDS, LoadCellLayout, TrueSignals, _perturb_quat, loadcell_forces
+from uvms.sim.sensors import SENSOR_KINDS, LoadCellLayout, TrueSignals, loadcell_forces, perturb_quat_kernel
 
 __all__ = [
     "SOURCES",
@@ -606,8 +606,8 @@ class _Imu(_Source):
         omega = np.asarray(true.nu_body[3:6], dtype=float) + self.gyro_bias_radps + self.gyro_std * d[0:3]
         f = R.T @ (suite._a_world_mps2 - self.g_world) + self.accel_bias_mps2 + self.accel_std * d[6:9]
         # heading error about world z: exp(psi e_z) q = q exp(psi R^T e_z), R^T e_z = R[2, :]
-        q_m = _perturb_quat(q, self.heading_err_rad * R[2, :])
-        q_m = _perturb_quat(q_m, cfg.attitude_std_rad * d[12:15])
+        q_m = perturb_quat_kernel(q, self.heading_err_rad * R[2, :])
+        q_m = perturb_quat_kernel(q_m, cfg.attitude_std_rad * d[12:15])
         q_m = q_m / math.sqrt(float(q_m @ q_m))
         return ImuSample(t_meas_s=t_s, t_avail_s=t_avail, q_world_body=tuple(q_m.tolist()),
                          omega_body_radps=tuple(_clip(x, gr) for x in omega.tolist()),
@@ -646,7 +646,7 @@ class _Camera(_Source):
         if t_s < self.occluded_until_s or not self.marker_visible(p, suite._rot(q)):
             return None
         d = np.array(d)
-        q_m = _perturb_quat(q, cfg.attitude_std_rad * d[3:6])
+        q_m = perturb_quat_kernel(q, cfg.attitude_std_rad * d[3:6])
         q_m = q_m / math.sqrt(float(q_m @ q_m))
         return CameraFix(t_meas_s=t_s, t_avail_s=t_avail,
                          p_world_vehicle_m=tuple((p + cfg.position_std_m * d[0:3]).tolist()),

@@ -17,9 +17,11 @@ the panel's 4 load cells ("loadcells"). Noise choices:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
+import numba as nb
 import numpy as np
 
 from uvms.sim.faults import NO_FAULTS, FaultHold, FaultPlan, fault_measurement
@@ -127,19 +129,29 @@ def loadcell_forces(f_normal_N: float, contact_yz_m, layout: LoadCellLayout) -> 
     A contact point outside the panel is clamped to its edge (the plant's contact model decides
     whether there is contact at all; this only distributes the load).
     """
-    corners = layout.corners_yz_m
-    y0 = min(c[0] for c in corners)
-    y1 = max(c[0] for c in corners)
-    z0 = min(c[1] for c in corners)
-    z1 = max(c[1] for c in corners)
-    y = min(max(float(contact_yz_m[0]), y0), y1)
-    z = min(max(float(contact_yz_m[1]), z0), z1)
+    return loadcell_kernel(float(f_normal_N), np.asarray(contact_yz_m, dtype=float), _corners(layout))
+
+
+@functools.lru_cache(maxsize=16)
+def _corners(layout: LoadCellLayout) -> np.ndarray:
+    c = np.array(layout.corners_yz_m, dtype=float)
+    c.setflags(write=False)
+    return c
+
+
+@nb.njit(cache=True)
+def loadcell_kernel(f, contact_yz, corners):
+    """(4,) corner forces of a normal point load ``f`` at ``contact_yz``: see ``loadcell_forces``."""
+    y0, y1 = min(corners[:, 0]), max(corners[:, 0])
+    z0, z1 = min(corners[:, 1]), max(corners[:, 1])
+    y = min(max(contact_yz[0], y0), y1)
+    z = min(max(contact_yz[1], z0), z1)
     s = (y - y0) / (y1 - y0)
     t = (z - z0) / (z1 - z0)
-    f = float(f_normal_N)
-    return np.array(
-        [f * (s if cy == y1 else 1.0 - s) * (t if cz == z1 else 1.0 - t) for cy, cz in corners]
-    )
+    out = np.empty(4)
+    for i in range(4):
+        out[i] = f * (s if corners[i, 0] == y1 else 1.0 - s) * (t if corners[i, 1] == z1 else 1.0 - t)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,34 +224,45 @@ def truncated_normal_std(c: float) -> float:
     return math.sqrt(1.0 - 2.0 * c * pdf / mass)
 
 
-def _truncated_normal(rng: np.random.Generator, size: int, c: float) -> np.ndarray:
-    """Standard normal draws truncated at +-c by rejection (exact truncated distribution)."""
+@nb.njit(cache=True)
+def truncated_normal_kernel(rng, size, c):
+    """Standard normal draws truncated at +-c by rejection (exact truncated distribution): each
+    draw beyond c is drawn again, in order, from the same stream (numba's Generator is NumPy's,
+    bit for bit, and shares its state)."""
     n = rng.standard_normal(size)
-    while size and np.abs(n).max() > c:
-        bad = np.abs(n) > c
-        n[bad] = rng.standard_normal(int(bad.sum()))
+    while size:
+        bad = 0
+        for i in range(size):
+            if abs(n[i]) > c:
+                bad += 1
+        if bad == 0:
+            break
+        fresh = rng.standard_normal(bad)
+        j = 0
+        for i in range(size):
+            if abs(n[i]) > c:
+                n[i] = fresh[j]
+                j += 1
     return n
 
 
-def _perturb_quat(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+@nb.njit(cache=True)
+def perturb_quat_kernel(q, v):
     """q exp(v): q (scalar first) turned by the small rotation vector v (body axes)."""
-    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    vx, vy, vz = v[0], v[1], v[2]
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
     if angle == 0.0:
-        return np.array(q, dtype=float)
+        return q.copy()
     bw = math.cos(0.5 * angle)
     k = math.sin(0.5 * angle) / angle
     bx, by, bz = k * vx, k * vy, k * vz
-    aw, ax, ay, az = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-    # Hamilton product q b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
+    aw, ax, ay, az = q[0], q[1], q[2], q[3]
+    out = np.empty(4)  # Hamilton product q b
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def _wrist_true_N(true: TrueSignals, params: NoiseParams) -> np.ndarray:
@@ -265,15 +288,79 @@ def initial_sensor_state(
     )
 
 
-def _lowpass(y_prev: np.ndarray, x: np.ndarray, fc_hz: float, dt_s: float) -> np.ndarray:
+#: the packed NoiseParams of ``measure_kernel`` (offsets of its ``nz``)
+NZ_REL, NZ_POS, NZ_ATT, NZ_JOINT, NZ_BIAS, NZ_FC, NZ_RANGE, NZ_TRUNC = range(8)
+
+
+_NOISE_CACHE: dict[int, tuple] = {}  # id -> (params, packed): the hot path packs each params once
+
+
+def noise_vector(params: NoiseParams) -> np.ndarray:
+    """``params`` packed for ``measure_kernel`` (``NZ_*`` offsets; its faults are not in it)."""
+    hit = _NOISE_CACHE.get(id(params))
+    if hit is not None and hit[0] is params:
+        return hit[1]
+    v = np.array([params.relative_std, params.position_std_m, params.attitude_std_rad, params.joint_std_rad,
+                  params.force_bias_N, params.force_lowpass_hz, params.force_range_N, params.truncate_sigma])
+    v.setflags(write=False)
+    if len(_NOISE_CACHE) > 256:
+        _NOISE_CACHE.clear()
+    _NOISE_CACHE[id(params)] = (params, v)
+    return v
+
+
+@nb.njit(cache=True)
+def _lowpass(y_prev, x, fc_hz, dt_s):
     """Exact discretisation of a first-order low-pass held over dt: alpha = 1 - exp(-2 pi fc dt).
 
-    fc = 0 is a pass-through (returns x itself, bit for bit).
+    fc = 0 is a pass-through (returns x, bit for bit).
     """
     if fc_hz == 0.0:
         return x
     alpha = -math.expm1(-2.0 * math.pi * fc_hz * dt_s)
     return y_prev + alpha * (x - y_prev)
+
+
+@nb.njit(cache=True)
+def measure_kernel(loadcells, nz, corners, p, q, nu, qj, qdj, f_tool, f_contact, contact_yz, wrist_filt,
+                   cells_filt, dt_s, rng):
+    """One sample of the sensors (``measure``, whose doc has the model) on arrays: (p, q, nu, q_j,
+    qd_j, f_meas, cells (4,; empty for the wrist), the wrist filter (3,), the cells' filter (4,))."""
+    n_j = qj.shape[0]
+    n_f = 4 if loadcells else 3
+    s = nz[NZ_REL]
+    # One block of draws per sample, in a fixed order: the stream depends only on the seed,
+    # the joint count and the sensor kind, never on which noise levels are zero.
+    d = truncated_normal_kernel(rng, 12 + 2 * n_j + n_f, nz[NZ_TRUNC])
+    p_meas = p + nz[NZ_POS] * d[0:3]
+    if nz[NZ_ATT] > 0.0:
+        q_meas = perturb_quat_kernel(q, nz[NZ_ATT] * d[3:6])
+        # a plain sum, not BLAS's dot: its rounding (FMA or not) depends on the machine's build
+        norm = math.sqrt(q_meas[0] * q_meas[0] + q_meas[1] * q_meas[1] + q_meas[2] * q_meas[2]
+                         + q_meas[3] * q_meas[3])
+        q_meas = q_meas / norm if norm > 0.0 else q.copy()
+    else:
+        q_meas = q.copy()
+    nu_meas = nu * (1.0 + s * d[6:12])
+    qj_meas = qj + nz[NZ_JOINT] * d[12:12 + n_j]
+    qdj_meas = qdj * (1.0 + s * d[12 + n_j:12 + 2 * n_j])
+    d_f = d[12 + 2 * n_j:]
+    fc = nz[NZ_FC]
+    if not loadcells:
+        g = -f_tool * (1.0 + s * d_f)
+        g[0] += nz[NZ_BIAS]
+        filt = _lowpass(wrist_filt, g, fc, dt_s)
+        r = nz[NZ_RANGE]
+        return (p_meas, q_meas, nu_meas, qj_meas, qdj_meas, min(max(filt[0], -r), r), np.empty(0), filt,
+                cells_filt)
+    cells = loadcell_kernel(f_contact, contact_yz, corners) * (1.0 + s * d_f) + 0.25 * nz[NZ_BIAS]
+    filt = _lowpass(cells_filt, cells, fc, dt_s)
+    r = 0.25 * nz[NZ_RANGE]
+    cells_meas = filt.copy() if math.isinf(r) else np.minimum(np.maximum(filt, -r), r)
+    f_meas = 0.0
+    for i in range(4):
+        f_meas += cells_meas[i]
+    return p_meas, q_meas, nu_meas, qj_meas, qdj_meas, f_meas, cells_meas, wrist_filt, filt
 
 
 def measure(
@@ -300,49 +387,16 @@ def measure(
     dt_s = float(dt_s)
     if not (math.isfinite(dt_s) and dt_s >= 0.0):
         raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
-    s = params.relative_std
-    p = np.asarray(true.p_world_vehicle_m, dtype=float)
-    q = np.asarray(true.q_world_vehicle, dtype=float)
-    nu = np.asarray(true.nu_body, dtype=float)
-    qj = np.asarray(true.q_joints_rad, dtype=float)
-    qdj = np.asarray(true.qd_joints_radps, dtype=float)
-    n_j = qj.shape[0]
-    n_f = 3 if kind == "wrist" else 4
-    # One block of draws per sample, in a fixed order: the stream depends only on the seed,
-    # the joint count and the sensor kind, never on which noise levels are zero.
-    d = _truncated_normal(rng, 12 + 2 * n_j + n_f, params.truncate_sigma)
-    d_p, d_att, d_nu = d[0:3], d[3:6], d[6:12]
-    d_qj, d_qdj, d_f = d[12 : 12 + n_j], d[12 + n_j : 12 + 2 * n_j], d[12 + 2 * n_j :]
-
-    p_meas = p + params.position_std_m * d_p
-    if params.attitude_std_rad > 0.0:
-        q_meas = _perturb_quat(q, params.attitude_std_rad * d_att)
-        norm = math.sqrt(float(q_meas @ q_meas))
-        q_meas = q_meas / norm if norm > 0.0 else q.copy()
-    else:
-        q_meas = q.copy()
-    nu_meas = nu * (1.0 + s * d_nu)
-    qj_meas = qj + params.joint_std_rad * d_qj
-    qdj_meas = qdj * (1.0 + s * d_qdj)
-
-    fc = params.force_lowpass_hz
-    if kind == "wrist":
-        g = -np.asarray(true.f_tool_N, dtype=float) * (1.0 + s * d_f)
-        g[0] += params.force_bias_N
-        filt = _lowpass(state.wrist_filter_N, g, fc, dt_s)
-        r = params.force_range_N
-        f_meas = float(min(max(filt[0], -r), r))
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    loadcells = kind == "loadcells"
+    p_meas, q_meas, nu_meas, qj_meas, qdj_meas, f_meas, cells_meas, wrist, cells = measure_kernel(
+        loadcells, noise_vector(params), _corners(layout), f64(true.p_world_vehicle_m), f64(true.q_world_vehicle),
+        f64(true.nu_body), f64(true.q_joints_rad), f64(true.qd_joints_radps), f64(true.f_tool_N),
+        float(true.f_contact_N), f64(true.contact_yz_m), f64(state.wrist_filter_N), f64(state.cells_filter_N),
+        dt_s, rng)
+    new_state = SensorState(wrist_filter_N=wrist, cells_filter_N=cells)
+    if not loadcells:
         cells_meas = None
-        new_state = SensorState(wrist_filter_N=filt, cells_filter_N=state.cells_filter_N)
-    else:
-        cells = loadcell_forces(float(true.f_contact_N), true.contact_yz_m, layout)
-        cells = cells * (1.0 + s * d_f) + 0.25 * params.force_bias_N
-        filt = _lowpass(state.cells_filter_N, cells, fc, dt_s)
-        r = 0.25 * params.force_range_N
-        cells_meas = filt.copy() if math.isinf(r) else np.minimum(np.maximum(filt, -r), r)
-        f_meas = float(cells_meas.sum())
-        new_state = SensorState(wrist_filter_N=state.wrist_filter_N, cells_filter_N=filt)
-
     meas = Measurement(
         t_s=true.t_s,
         p_world_vehicle_m=p_meas,
@@ -350,7 +404,7 @@ def measure(
         nu_body=nu_meas,
         q_joints_rad=qj_meas,
         qd_joints_radps=qdj_meas,
-        f_meas_N=f_meas,
+        f_meas_N=float(f_meas),
         f_cells_N=cells_meas,
     )
     if params.faults.sensors:

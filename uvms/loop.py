@@ -20,7 +20,6 @@ from uvms.controller.law import Law
 from uvms.controller.ppc import ControllerInput, PPCParams, ppc_init, ppc_step
 from uvms.controller.references import compile_reference
 from uvms.rundata import RunData, column_names
-from uvms.sim.current import current_world
 from uvms.sim.faults import delayed, fault_marks as plan_marks, fault_samples, link_at, link_stream
 from uvms.sim.plant import body_frames, plant_step, true_signals
 from uvms.sim.sensors import measure
@@ -31,7 +30,7 @@ def ppc_controller(params: PPCParams) -> Law:
     return Law(mode=params.mode, params=params,
                            init=lambda inp, ref: ppc_init(params, inp, ref),
                            step=lambda st, inp, ref: ppc_step(params, st, inp, ref),
-                           vehicle_dofs=tuple(params.vehicle_dofs))
+                           vehicle_dofs=tuple(params.vehicle_dofs), ppc_kernel=True)
 
 
 def vehicle_wrench_limits(model) -> np.ndarray:
@@ -112,14 +111,70 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
     snap_every = max(1, int(round(1.0 / (snapshot_hz * tick_s))))
     snaps_t, snaps_frames, snaps_q, snaps_thr = [], [], [], []
     events = []
+    suite, estimator = sensing if sensing is not None else (None, None)
+    thr_slice = model.layout.thr
+    plan = plant.step.faults
+    wall0 = time.perf_counter()
+    if suite is None and not plan and controller.ppc_kernel:
+        logs = _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, ticks_per_control,
+                             tick_cfg, ref_fn, wall0, events)
+    else:
+        logs = _run_python(plant, controller, scenario, rng, progress, stop_on_breach, n_samples,
+                           ticks_per_control, tick_cfg, ref_fn, wall0, events, suite, estimator)
+    X, Cn = logs["x"], logs["contact"]
+    for k in range(0, len(X), snap_every):
+        _, pw, _ = body_frames(model, X[k])
+        snaps_t.append(logs["t"][k])
+        snaps_frames.append(np.vstack([pw, Cn[k][None, 4:7]]))
+        snaps_q.append(X[k, model.layout.q].copy())
+        snaps_thr.append(X[k, thr_slice].copy())
+    data = _assemble(col, logs, plant, scenario.performance, vd, n_j, kin)
+    wall = time.perf_counter() - wall0
+    thr = model.params.thrusters
+    from uvms.sim.urdf import panel_urdf, robot_urdf
+
+    geometry = {
+        "hull_m": (model.params.vehicle.length_m, model.params.vehicle.width_m,
+                   model.params.vehicle.height_m),
+        "panel_x_m": float(model.params.contact.panel_x_m),
+        "panel_size_m": (1.0, 1.0),
+        "thruster_positions_body_m": np.asarray(thr.positions_body_m),
+        "thruster_directions_body": np.asarray(thr.directions_body),
+        "thrust_max_N": np.asarray(thr.thrust_max_N),
+        "link_diameter_m": float(model.params.arm.links[0].diameter_m) if n_j else 0.0,
+        "urdf": robot_urdf(model.params), "panel_urdf": panel_urdf(model.params),  # sim/urdf.py, for run.rrd
+    }
+    envelope = {"M_lower": np.asarray(prm.M_lower).tolist(), "M_upper": np.asarray(prm.M_upper).tolist(),
+                "force_min_N": scenario.performance.force_min_N,
+                "force_max_N": scenario.performance.force_max_N}
+    meta = {"scenario": scenario.name, "mode": controller.mode, "control_period_s": period,
+            "wall_time_s": wall, "sim_time_s": float(data[-1, col["t_s"]]) if len(data) else 0.0,
+            "vehicle_dofs": list(vd), "n_zeta": n_zeta}
+    return RunData(columns={c: data[:, i].copy() for c, i in col.items()},
+                   snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
+                   snapshot_quat=np.asarray(snaps_q), snapshot_thrust_N=np.asarray(snaps_thr),
+                   geometry=geometry, envelope=envelope, events=events, meta=meta)
+
+
+def _breach_event(prm, t_b: float, channel, value) -> dict:
+    """The event of a breach on ``channel`` latched at ``t_b`` (s), in the pilot's words."""
+    return {"t_s": float(t_b), "kind": "breach",
+            "text": f"breach on {channel} (value {_num(value)}) at t = {t_b:.3f} s: {prm.breach_action}"}
+
+
+def _run_python(plant, controller, scenario, rng, progress, stop_on_breach, n_samples, ticks_per_control,
+                tick_cfg, ref_fn, wall0, events, suite, estimator) -> dict:
+    """The loop in Python, one tick at a time: every case (real sensors and their estimator,
+    faults and links, any law). Returns the logs ``_assemble`` reads; appends to ``events``."""
+    model = plant.model
+    period = plant.control_period_s
+    prm = controller.params
     st = plant.state0
     sst = plant.sensor_state0
-    suite, estimator = sensing if sensing is not None else (None, None)
     cst = None
     tau = tel = None
     n_breach = 0
     was_breached = False
-    thr_slice = model.layout.thr
     plan = plant.step.faults
     fhold = None  # the sensor faults' memory (sim/faults.py FaultHold)
     fault_marks = plan_marks(plan)
@@ -133,7 +188,6 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
             samples, fhold = fault_samples(plan, suite.sample(held.t_s, true_signals(model, held)), fhold)
             for sample in samples:
                 estimator.push(sample)
-    wall0 = time.perf_counter()
     # the hot path only keeps references (every array below is fresh per step); the columns
     # are assembled after the loop in vectorised passes
     xs, contacts, fmeas, tels, refs, taus, currents = [], [], [], [], [], [], []
@@ -179,10 +233,8 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
             if tel.new_breach or (tel.breach and not was_breached):
                 # a breach latched inside init() has no new_breach step of its own: report it too
                 n_breach += 1
-                t_b = tel.breach_t_s if tel.breach_t_s is not None else t
-                events.append({"t_s": float(t_b), "kind": "breach",
-                               "text": f"breach on {tel.breach_channel} (value {_num(tel.breach_value)}) "
-                                       f"at t = {t_b:.3f} s: {prm.breach_action}"})
+                events.append(_breach_event(prm, tel.breach_t_s if tel.breach_t_s is not None else t,
+                                            tel.breach_channel, tel.breach_value))
             was_breached = bool(tel.breach)
         xs.append(st.x)
         contacts.append(st.contact)
@@ -190,85 +242,145 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
         tels.append(tel)
         refs.append(ref)
         taus.append(tau)
-        currents.append(st.current)
-        if k % snap_every == 0:
-            _, pw, _ = body_frames(model, st.x)
-            snaps_t.append(t)
-            snaps_frames.append(np.vstack([pw, st.contact[None, 4:7]]))
-            snaps_q.append(st.x[model.layout.q].copy())
-            snaps_thr.append(st.x[thr_slice].copy())
+        currents.append(st.current.v_world_mps)
         if progress is not None and k % 2000 == 0:
             progress(t, n_breach, time.perf_counter() - wall0)
         if stop_on_breach and tel.breach:
             break
         if k < n_samples - 1:
             st = plant_step(model, st, tau, tick_cfg, plant.current, rng)
-    data = _assemble(col, len(xs), xs, contacts, fmeas, tels, refs, taus, currents, plant,
-                     scenario.performance, vd, n_j, kin)
-    wall = time.perf_counter() - wall0
-    thr = model.params.thrusters
-    from uvms.sim.urdf import panel_urdf, robot_urdf
+    return {"t": np.array([r.t_s for r in refs]), "x": np.array(xs), "contact": np.array(contacts),
+            "f_meas": np.array(fmeas, dtype=float), "f_filt": np.array([tl.f_filt_N for tl in tels]),
+            "xi": np.array([tl.xi for tl in tels]), "e_zeta": np.array([tl.e_zeta for tl in tels]),
+            "rho_zeta": np.array([tl.rho_zeta for tl in tels]),
+            "breach": np.array([1.0 if tl.breach else 0.0 for tl in tels]),
+            "mode": np.array([0.0 if tl.mode == "tracking" else 1.0 for tl in tels]),
+            "f_d": np.array([r.f_d_N for r in refs]), "p_d": np.array([r.p_d_m for r in refs]),
+            "R_d": np.array([r.R_world_desired for r in refs]), "tau": np.array(taus),
+            "v_current": np.ascontiguousarray(currents, dtype=np.float64)}
 
-    geometry = {
-        "hull_m": (model.params.vehicle.length_m, model.params.vehicle.width_m,
-                   model.params.vehicle.height_m),
-        "panel_x_m": float(model.params.contact.panel_x_m),
-        "panel_size_m": (1.0, 1.0),
-        "thruster_positions_body_m": np.asarray(thr.positions_body_m),
-        "thruster_directions_body": np.asarray(thr.directions_body),
-        "thrust_max_N": np.asarray(thr.thrust_max_N),
-        "link_diameter_m": float(model.params.arm.links[0].diameter_m) if n_j else 0.0,
-        "urdf": robot_urdf(model.params), "panel_urdf": panel_urdf(model.params),  # sim/urdf.py, for run.rrd
-    }
-    envelope = {"M_lower": np.asarray(prm.M_lower).tolist(), "M_upper": np.asarray(prm.M_upper).tolist(),
-                "force_min_N": scenario.performance.force_min_N,
-                "force_max_N": scenario.performance.force_max_N}
-    meta = {"scenario": scenario.name, "mode": controller.mode, "control_period_s": period,
-            "wall_time_s": wall, "sim_time_s": float(data[-1, col["t_s"]]) if len(data) else 0.0,
-            "vehicle_dofs": list(vd), "n_zeta": n_zeta}
-    return RunData(columns={c: data[:, i].copy() for c, i in col.items()},
-                   snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
-                   snapshot_quat=np.asarray(snaps_q), snapshot_thrust_N=np.asarray(snaps_thr),
-                   geometry=geometry, envelope=envelope, events=events, meta=meta)
+
+#: ticks per call of the compiled body: progress is reported between calls, as the Python loop does
+#: every 2,000 ticks
+_BLOCK = 2000
+#: breach events the compiled body records (the law latches the first; a reset is a new run)
+_MAX_EVENTS = 64
+
+
+def _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, ticks_per_control, tick_cfg,
+                  ref_fn, wall0, events) -> dict:
+    """The loop in blocks of ticks of uvms/loop_kernel.py, for ideal sensing, no fault and the PPC
+    law: the Python loop's rows bit for bit. The first input is measured and the law initialised
+    here (``ppc_init`` is Python); the references are tabulated at the ticks' times first."""
+    from uvms.controller.ppc import PPCState, pack_input
+    from uvms.loop_kernel import CA_EVENTS, CA_FIRST, CA_STOPPED, CA_T, N_CA, closed_loop_kernel, tel_size
+    from uvms.sim.current import current_vector
+    from uvms.sim.plant import _allocation_inputs
+    from uvms.sim.sensors import _corners, noise_vector
+
+    model = plant.model
+    period = plant.control_period_s
+    prm = controller.params
+    kin = prm.kin
+    n_j = model.n_joints
+    n = len(controller.vehicle_dofs) + n_j
+    st, sst = plant.state0, plant.sensor_state0
+    # the ticks' times, summed as the plant sums them, and the references at each
+    dt = tick_cfg.physics_step_s * tick_cfg.substeps
+    ts = np.empty(n_samples)
+    t = st.t_s
+    for k in range(n_samples):
+        ts[k] = t
+        t = t + dt
+    refs = ref_fn.table(ts)  # controller/references.py: the columns uvms/loop_kernel.py's RF_* name
+    meas, sst = measure(true_signals(model, st), plant.sensor_kind, plant.noise, plant.loadcells, sst, period, rng)
+    inp = ControllerInput(meas.t_s, meas.p_world_vehicle_m, meas.q_world_vehicle, meas.nu_body, meas.q_joints_rad,
+                          meas.qd_joints_radps, meas.f_meas_N)
+    ref0 = ref_fn(st.t_s)
+    cst = controller.init(inp, ref0)
+    u_first = pack_input(inp, ref0)
+    carry = np.zeros(N_CA)
+    carry[CA_T], carry[CA_FIRST] = st.t_s, 1.0
+    x, contact = st.x.copy(), st.contact.copy()
+    v_current = np.ascontiguousarray(st.current.v_world_mps, dtype=np.float64).copy()
+    tau = np.zeros(6 + n_j)
+    mem = np.array(cst.vec, dtype=np.float64)
+    tel = np.zeros(tel_size(n))
+    wrist = np.array(sst.wrist_filter_N, dtype=np.float64)
+    cells = np.array(sst.cells_filter_N, dtype=np.float64)
+    w_thr, actuated = _allocation_inputs(model, tick_cfg.thruster_weights)
+    LX = np.empty((n_samples, x.shape[0]))
+    LC = np.empty((n_samples, 7))
+    LFM = np.empty(n_samples)
+    LTEL = np.empty((n_samples, tel.shape[0]))
+    LTAU = np.empty((n_samples, 6 + n_j))
+    LV = np.empty((n_samples, 3))
+    ev_k = np.zeros(_MAX_EVENTS, dtype=np.int64)
+    ev_t = np.zeros(_MAX_EVENTS)
+    ev_mem = np.zeros((_MAX_EVENTS, mem.shape[0]))
+    k, n_rows = 0, n_samples
+    while k < n_samples:
+        k1 = min(n_samples, 1 if k == 0 else k + _BLOCK)  # blocks end on the ticks progress reports
+        done = closed_loop_kernel(
+            k, k1, n_samples, ticks_per_control, period, carry, x, contact, v_current, tau, mem, tel, wrist, cells,
+            u_first, tick_cfg.physics_step_s, tick_cfg.substeps, model.B_thr, w_thr, model.thr_min_N,
+            model.thr_max_N, actuated, model.kernel, current_vector(plant.current), plant.sensor_kind == "loadcells",
+            noise_vector(plant.noise), _corners(plant.loadcells), prm._sc, prm._ch, prm._dv, prm._vidx, kin.dh,
+            kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, prm._qlim, refs, LX, LC, LFM, LTEL, LTAU, LV,
+            ev_k, ev_t, ev_mem, stop_on_breach, rng)
+        if progress is not None and (done - 1) % 2000 == 0:
+            progress(ts[done - 1], int(carry[CA_EVENTS]), time.perf_counter() - wall0)
+        if carry[CA_STOPPED]:  # stopped on a breach
+            n_rows = done
+            break
+        k = done
+    for i in range(min(int(carry[CA_EVENTS]), _MAX_EVENTS)):
+        b = PPCState(ev_mem[i], n_j).breach
+        t_b = b.t_s if b is not None else ev_t[i]
+        events.append(_breach_event(prm, t_b, b.channel if b is not None else None, b.value if b is not None else None))
+    T = LTEL[:n_rows]
+    return {"t": ts[:n_rows], "x": LX[:n_rows], "contact": LC[:n_rows], "f_meas": LFM[:n_rows], "f_filt": T[:, 0],
+            "xi": T[:, 1:7], "e_zeta": T[:, 7:7 + n], "rho_zeta": T[:, 7 + n:7 + 2 * n], "breach": T[:, 7 + 2 * n],
+            "mode": T[:, 8 + 2 * n], "f_d": refs[:n_rows, 1], "p_d": refs[:n_rows, 3:5],
+            "R_d": refs[:n_rows, 7:16].reshape(-1, 3, 3), "tau": LTAU[:n_rows], "v_current": LV[:n_rows]}
 
 
 def _num(v) -> str:
     return "n/a" if v is None else f"{v:.4g}"
 
 
-def _assemble(col, n, xs, contacts, fmeas, tels, refs, taus, currents, plant, performance, vd, n_j,
-              kin) -> np.ndarray:
-    """The (n, n_columns) table of a run from the per-step records.
+def _assemble(col, logs, plant, performance, vd, n_j, kin) -> np.ndarray:
+    """The (n, n_columns) table of a run from its logs (``_run_python`` / ``_run_compiled``).
 
     The true errors and the envelopes that judge them come from the plant's truth and the
     scenario alone (uvms/verdict.py), never from the controller's telemetry.
     """
-    data = np.full((n, len(col)), np.nan)
-    X = np.array(xs)
-    Cn = np.array(contacts)
+    from uvms.sim.current import current_vector, current_velocities
+
+    X, Cn, t = logs["x"], logs["contact"], logs["t"]
+    n = len(X)
+    data = np.full((n, len(col)), np.nan, order="F")  # column-major: each column is copied out whole
     n_zeta = len(vd) + n_j
     C = lambda name: col[name]  # noqa: E731
-    t = np.array([r.t_s for r in refs])
     data[:, C("t_s")] = t
     data[:, C("f_N")] = Cn[:, 0]
-    data[:, C("f_meas_N")] = fmeas
-    data[:, C("f_filt_N")] = [tl.f_filt_N for tl in tels]
-    f_d = np.array([r.f_d_N for r in refs])
-    p_d = np.array([r.p_d_m for r in refs])
+    data[:, C("f_meas_N")] = logs["f_meas"]
+    data[:, C("f_filt_N")] = logs["f_filt"]
+    f_d, p_d = logs["f_d"], logs["p_d"]
     data[:, C("f_d_N")] = f_d
     data[:, C("x_e_m"):C("x_e_m") + 3] = Cn[:, 4:7]
     data[:, C("y_d_m")] = p_d[:, 0]
     data[:, C("z_d_m")] = p_d[:, 1]
-    e, R_wb = true_errors(X, Cn, f_d, p_d, np.array([r.R_world_desired for r in refs]), kin, n_j)
+    e, R_wb = true_errors(X, Cn, f_d, p_d, logs["R_d"], kin, n_j)
     data[:, C("e_f"):C("e_f") + 6] = e
     rho, lo, hi = level1_envelopes(performance, t)
     data[:, C("rho_f"):C("rho_f") + 6] = rho
     data[:, C("lo_f"):C("lo_f") + 6] = lo
     data[:, C("hi_f"):C("hi_f") + 6] = hi
-    data[:, C("xi_f"):C("xi_f") + 6] = [tl.xi for tl in tels]
-    data[:, C("e_zeta_1"):C("e_zeta_1") + n_zeta] = [tl.e_zeta for tl in tels]
-    data[:, C("rho_zeta_1"):C("rho_zeta_1") + n_zeta] = [tl.rho_zeta for tl in tels]
-    tau = np.array(taus)
+    data[:, C("xi_f"):C("xi_f") + 6] = logs["xi"]
+    data[:, C("e_zeta_1"):C("e_zeta_1") + n_zeta] = logs["e_zeta"]
+    data[:, C("rho_zeta_1"):C("rho_zeta_1") + n_zeta] = logs["rho_zeta"]
+    tau = logs["tau"]
     data[:, C("tau_1"):C("tau_1") + len(vd)] = tau[:, list(vd)]
     data[:, C("tau_1") + len(vd):C("tau_1") + n_zeta] = tau[:, 6:]
     n_thr = plant.model.n_thrusters
@@ -276,10 +388,11 @@ def _assemble(col, n, xs, contacts, fmeas, tels, refs, taus, currents, plant, pe
     data[:, C("u_thr_1_N"):C("u_thr_1_N") + n_thr] = X[:, L.thr]
     data[:, C("x_v_m"):C("x_v_m") + 3] = X[:, L.p]
     data[:, C("q_1_rad"):C("q_1_rad") + n_j] = X[:, L.qj]
-    data[:, C("v_cx_mps"):C("v_cx_mps") + 3] = [current_world(tt, plant.current, cs)[0]
-                                                 for tt, cs in zip(t, currents)]
-    data[:, C("breach")] = [1.0 if tl.breach else 0.0 for tl in tels]
-    data[:, C("mode")] = [0.0 if tl.mode == "tracking" else 1.0 for tl in tels]
+    data[:, C("v_cx_mps"):C("v_cx_mps") + 3] = current_velocities(current_vector(plant.current),
+                                                                  np.ascontiguousarray(t, dtype=np.float64),
+                                                                  np.ascontiguousarray(logs["v_current"]))
+    data[:, C("breach")] = logs["breach"]
+    data[:, C("mode")] = logs["mode"]
     data[:, C("roll_rad")] = np.arctan2(R_wb[:, 2, 1], R_wb[:, 2, 2])
     data[:, C("pitch_rad")] = -np.arcsin(np.clip(R_wb[:, 2, 0], -1.0, 1.0))
     data[:, C("yaw_rad")] = np.arctan2(R_wb[:, 1, 0], R_wb[:, 0, 0])

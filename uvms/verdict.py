@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uvms.controller.kinematics import tool_pose_body
+from uvms.controller.kinematics import tool_rotations_body
 from uvms.controller.performance import rho as rho_eq12
 from uvms.core.channels import CHANNELS
 from uvms.core.rotations import quats_to_rots
@@ -39,7 +39,7 @@ def true_errors(X, contacts, f_d_N, p_d_m, R_world_desired, kin, n_joints: int):
     Rd = np.asarray(R_world_desired, dtype=np.float64).reshape(-1, 3, 3)
     L = state_layout(n_joints)
     R_wb = quats_to_rots(X[:, L.q])
-    R_bt = np.array([tool_pose_body(kin, X[k, L.qj])[1] for k in range(len(X))])
+    R_bt = tool_rotations_body(kin, X[:, L.qj])
     R_e = R_wb @ R_bt
     e = np.empty((len(X), 6))
     e[:, 0] = Cn[:, 0] - np.asarray(f_d_N, dtype=np.float64)

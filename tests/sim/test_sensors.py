@@ -15,7 +15,7 @@ from uvms.sim.sensors import (
     NoiseParams,
     SensorState,
     TrueSignals,
-    _truncated_normal,
+    truncated_normal_kernel,
     initial_sensor_state,
     loadcell_forces,
     measure,
@@ -147,7 +147,7 @@ def test_loadcell_layout_must_be_a_rectangle():
 
 def test_truncated_normal_std_and_bound():
     rng = np.random.default_rng(8)
-    n = _truncated_normal(rng, 2_000_000, 3.0)
+    n = truncated_normal_kernel(rng, 2_000_000, 3.0)
     assert np.max(np.abs(n)) <= 3.0
     # Std error of a sample std of N draws is <= sigma / sqrt(2N) (kurtosis <= 3): 5e-4 here.
     assert np.std(n) == pytest.approx(truncated_normal_std(3.0), abs=5 * 5e-4)
