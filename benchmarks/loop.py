@@ -110,7 +110,10 @@ def bench_sim(scenario, seconds: float = 20.0) -> dict:
 def bench_controller(scenario, steps: int = 10000) -> dict:
     """p50/p99 of one full controller step (kinematics, Jacobian, both levels) over ``steps``
     steps, on inputs recorded from the scenario's own closed loop (so the law sees realistic,
-    varying measurements), plus the wall time of an 80 s closed-loop run of the scenario."""
+    varying measurements), plus the wall time of an 80 s closed-loop run of the scenario
+    (``closed_loop_80s``: its ticks and its tables apart) and the p50/p99 of a tick's parts
+    inside the compiled body (``tick_split``: sensors, law, log, plant; None when the scenario
+    takes the Python loop: real sensors or faults)."""
     import numba
 
     from uvms.rundata import column_names  # noqa: F401  (import cost outside the timing)
@@ -154,10 +157,18 @@ def bench_controller(scenario, steps: int = 10000) -> dict:
     from uvms.loop import run_closed_loop
 
     s80 = with_overrides(scenario, {"duration_s": 80.0})
+    warm = with_overrides(scenario, {"duration_s": 0.05})  # loads the compiled body (cached or not)
+    pw = prepare(warm)
+    run_closed_loop(pw.plant, pw.controller, warm, pw.rng)
     p80 = prepare(s80)
     t1 = time.perf_counter()
     run = run_closed_loop(p80.plant, p80.controller, s80, p80.rng)
     wall80 = time.perf_counter() - t1
+    # the split of a tick, measured inside the compiled body by the CPU's cycle counter (a second
+    # run: the counters cost a few cycles a tick)
+    p80 = prepare(s80)
+    costs = run_closed_loop(p80.plant, p80.controller, s80, p80.rng, tick_costs=True).meta["tick_costs_s"]
+    split = {name: _percentiles_us(v) for name, v in costs.items()} if costs else None
     return {
         "bench": "controller",
         "scenario": scenario.name,
@@ -167,7 +178,11 @@ def bench_controller(scenario, steps: int = 10000) -> dict:
         "step": _percentiles_us(lat),
         "estimator": est,
         "closed_loop_80s": {"wall_s": round(wall80, 2), "real_time_factor": round(80.0 / wall80, 1),
-                            "samples": run.n_samples, "breaches": len(run.events)},
+                            "samples": run.n_samples, "breaches": len(run.events),
+                            "compiled": run.meta["compiled"], "ticks_s": round(run.meta["wall_ticks_s"], 3),
+                            "tables_and_figures_s": round(wall80 - run.meta["wall_ticks_s"], 3),
+                            "per_sample_us": round(run.meta["wall_ticks_s"] / run.n_samples * 1e6, 2)},
+        "tick_split": split,
         "numba": numba.__version__,
         "python": platform.python_version(),
     }

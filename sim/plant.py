@@ -20,7 +20,6 @@ from uvms.sim.current import (
     CurrentParams,
     CurrentState,
     advance_current,
-    advance_current_kernel,
     current_vector,
     current_world,
     current_world_kernel,
@@ -193,10 +192,12 @@ def allocate_thrusters(model: PlantModel, tau_body, weights=None) -> np.ndarray:
 
 @njit(cache=True)
 def plant_step_kernel(t_s, x, tau_cmd, physics_step_s, substeps, B_thr, weights, thr_min, thr_max, actuated, m,
-                      cv, v_current, rng):
+                      cv, v_current):
     """One control period without actuator faults (``plant_step``, whose doc has the model) on
-    arrays: (t_s + dt, x, u_thr_cmd (N,), tau_joint_cmd (n,), the current's state (3,), contact (7,)).
-    ``cv``: the current's parameters (sim/current.py ``current_vector``)."""
+    arrays: (t_s + dt, x, u_thr_cmd (N,), tau_joint_cmd (n,), contact (7,)). ``cv``: the current's
+    parameters (sim/current.py ``current_vector``), held over the period at ``v_current``; the
+    caller advances a Gauss-Markov current afterwards (``advance_current``: the random stream stays
+    out of this call, a numpy Generator costs ~7 us to hand to numba)."""
     n = tau_cmd.shape[0] - 6
     tau = tau_cmd.copy()
     total = 0.0
@@ -209,8 +210,7 @@ def plant_step_kernel(t_s, x, tau_cmd, physics_step_s, substeps, B_thr, weights,
     vc, ac = current_world_kernel(cv, t_s, v_current)
     c = np.zeros(7)
     x_new = rk4_steps(t_s, x, physics_step_s, substeps, u_cmd, tau_j, vc, ac, m, c)
-    dt = physics_step_s * substeps
-    return t_s + dt, x_new, u_cmd, tau_j, advance_current_kernel(cv, v_current, dt, rng), c
+    return t_s + physics_step_s * substeps, x_new, u_cmd, tau_j, c
 
 
 def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
@@ -232,11 +232,11 @@ def plant_step(model: PlantModel, state: PlantState, tau_cmd, cfg: StepConfig,
     if not plan.actuators:
         w, actuated = _allocation_inputs(model, cfg.thruster_weights)
         v0 = state.current.v_world_mps
-        t, x, u_cmd, tau_j, v, c = plant_step_kernel(
+        t, x, u_cmd, tau_j, c = plant_step_kernel(
             state.t_s, state.x, tau, cfg.physics_step_s, cfg.substeps, model.B_thr, w, model.thr_min_N,
             model.thr_max_N, actuated, model.kernel, current_vector(current_params),
-            np.ascontiguousarray(v0, dtype=np.float64), rng)
-        cur = state.current if current_params.model != "gauss-markov" else CurrentState(v_world_mps=v)
+            np.ascontiguousarray(v0, dtype=np.float64))
+        cur = advance_current(current_params, state.current, cfg.physics_step_s * cfg.substeps, rng)
         return PlantState(t_s=t, x=x, u_thr_cmd_N=u_cmd, tau_joint_cmd_Nm=tau_j, current=cur, contact=c)
     u_cmd = allocate_thrusters(model, tau[:6], cfg.thruster_weights)
     tau_j = tau[6:]

@@ -73,7 +73,7 @@ def _ticks_per_period(substeps: int, physics_step_s: float, sensed: bool) -> int
 def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
                     rng: np.random.Generator, progress: Callable | None = None,
                     snapshot_hz: float = 50.0, stop_on_breach: bool = False,
-                    sensing=None) -> RunData:
+                    sensing=None, tick_costs: bool = False) -> RunData:
     """Run ``scenario.duration_s`` of closed loop; returns every logged sample.
 
     ``sensing``: None for the ideal sensing (``sim.sensors.measure()`` hands the controller the
@@ -83,7 +83,9 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
     input at the control instants. Multi-rate: the controller runs every
     ``timing.control_period_s``, its command held in between; the true signals are logged at
     every loop tick (the control period, or at most ``LOG_PERIOD_MAX_S`` apart).
-    ``progress(t_s, n_breaches, wall_s)`` is called about every 2,000 ticks.
+    ``progress(t_s, n_breaches, wall_s)`` is called about every 2,000 ticks. ``tick_costs``: with
+    the compiled body, ``meta["tick_costs_s"]`` holds each tick's sensors, law, log and plant
+    times (s, from the CPU's cycle counter; ``uvms bench controller``).
 
     Faults (the scenario's ``[[faults]]``, resolved in ``plant.step.faults``, sim/faults.py):
     thrusters and joints act inside ``plant_step``, the ideal sensors' inside ``measure``, the
@@ -117,10 +119,11 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
     wall0 = time.perf_counter()
     if suite is None and not plan and controller.ppc_kernel:
         logs = _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, ticks_per_control,
-                             tick_cfg, ref_fn, wall0, events)
+                             tick_cfg, ref_fn, wall0, events, tick_costs)
     else:
         logs = _run_python(plant, controller, scenario, rng, progress, stop_on_breach, n_samples,
                            ticks_per_control, tick_cfg, ref_fn, wall0, events, suite, estimator)
+    wall_ticks = time.perf_counter() - wall0
     X, Cn = logs["x"], logs["contact"]
     for k in range(0, len(X), snap_every):
         _, pw, _ = body_frames(model, X[k])
@@ -148,7 +151,9 @@ def run_closed_loop(plant: PlantSetup, controller: Law, scenario,
                 "force_min_N": scenario.performance.force_min_N,
                 "force_max_N": scenario.performance.force_max_N}
     meta = {"scenario": scenario.name, "mode": controller.mode, "control_period_s": period,
-            "wall_time_s": wall, "sim_time_s": float(data[-1, col["t_s"]]) if len(data) else 0.0,
+            "wall_time_s": wall, "wall_ticks_s": wall_ticks, "compiled": bool(logs["compiled"]),
+            "tick_costs_s": logs.get("tick_costs_s"),
+            "sim_time_s": float(data[-1, col["t_s"]]) if len(data) else 0.0,
             "vehicle_dofs": list(vd), "n_zeta": n_zeta}
     return RunData(columns={c: data[:, i].copy() for c, i in col.items()},
                    snapshot_t_s=np.asarray(snaps_t), snapshot_frames_m=np.asarray(snaps_frames),
@@ -249,7 +254,7 @@ def _run_python(plant, controller, scenario, rng, progress, stop_on_breach, n_sa
             break
         if k < n_samples - 1:
             st = plant_step(model, st, tau, tick_cfg, plant.current, rng)
-    return {"t": np.array([r.t_s for r in refs]), "x": np.array(xs), "contact": np.array(contacts),
+    return {"compiled": False, "t": np.array([r.t_s for r in refs]), "x": np.array(xs), "contact": np.array(contacts),
             "f_meas": np.array(fmeas, dtype=float), "f_filt": np.array([tl.f_filt_N for tl in tels]),
             "xi": np.array([tl.xi for tl in tels]), "e_zeta": np.array([tl.e_zeta for tl in tels]),
             "rho_zeta": np.array([tl.rho_zeta for tl in tels]),
@@ -268,7 +273,7 @@ _MAX_EVENTS = 64
 
 
 def _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, ticks_per_control, tick_cfg,
-                  ref_fn, wall0, events) -> dict:
+                  ref_fn, wall0, events, tick_costs: bool = False) -> dict:
     """The loop in blocks of ticks of uvms/loop_kernel.py, for ideal sensing, no fault and the PPC
     law: the Python loop's rows bit for bit. The first input is measured and the law initialised
     here (``ppc_init`` is Python); the references are tabulated at the ticks' times first."""
@@ -318,7 +323,9 @@ def _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, t
     ev_k = np.zeros(_MAX_EVENTS, dtype=np.int64)
     ev_t = np.zeros(_MAX_EVENTS)
     ev_mem = np.zeros((_MAX_EVENTS, mem.shape[0]))
+    cycles = np.zeros((n_samples if tick_costs else 0, 4), dtype=np.int64)
     k, n_rows = 0, n_samples
+    t_ticks = time.perf_counter()
     while k < n_samples:
         k1 = min(n_samples, 1 if k == 0 else k + _BLOCK)  # blocks end on the ticks progress reports
         done = closed_loop_kernel(
@@ -327,19 +334,25 @@ def _run_compiled(plant, controller, rng, progress, stop_on_breach, n_samples, t
             model.thr_max_N, actuated, model.kernel, current_vector(plant.current), plant.sensor_kind == "loadcells",
             noise_vector(plant.noise), _corners(plant.loadcells), prm._sc, prm._ch, prm._dv, prm._vidx, kin.dh,
             kin.r_body_arm0_m, kin.R_body_arm0, kin.R_link4_tool, prm._qlim, refs, LX, LC, LFM, LTEL, LTAU, LV,
-            ev_k, ev_t, ev_mem, stop_on_breach, rng)
+            ev_k, ev_t, ev_mem, stop_on_breach, cycles, rng)
         if progress is not None and (done - 1) % 2000 == 0:
             progress(ts[done - 1], int(carry[CA_EVENTS]), time.perf_counter() - wall0)
         if carry[CA_STOPPED]:  # stopped on a breach
             n_rows = done
             break
         k = done
+    wall_ticks = time.perf_counter() - t_ticks
     for i in range(min(int(carry[CA_EVENTS]), _MAX_EVENTS)):
         b = PPCState(ev_mem[i], n_j).breach
         t_b = b.t_s if b is not None else ev_t[i]
         events.append(_breach_event(prm, t_b, b.channel if b is not None else None, b.value if b is not None else None))
     T = LTEL[:n_rows]
-    return {"t": ts[:n_rows], "x": LX[:n_rows], "contact": LC[:n_rows], "f_meas": LFM[:n_rows], "f_filt": T[:, 0],
+    costs = None
+    if tick_costs and n_rows:  # cycles to seconds: the ticks' cycles over their wall time
+        cy = cycles[:n_rows].astype(float)
+        per_s = cy.sum() / wall_ticks
+        costs = {name: cy[:, i] / per_s for i, name in enumerate(("sensors", "law", "log", "plant"))}
+    return {"compiled": True, "tick_costs_s": costs, "t": ts[:n_rows], "x": LX[:n_rows], "contact": LC[:n_rows], "f_meas": LFM[:n_rows], "f_filt": T[:, 0],
             "xi": T[:, 1:7], "e_zeta": T[:, 7:7 + n], "rho_zeta": T[:, 7 + n:7 + 2 * n], "breach": T[:, 7 + 2 * n],
             "mode": T[:, 8 + 2 * n], "f_d": refs[:n_rows, 1], "p_d": refs[:n_rows, 3:5],
             "R_d": refs[:n_rows, 7:16].reshape(-1, 3, 3), "tau": LTAU[:n_rows], "v_current": LV[:n_rows]}

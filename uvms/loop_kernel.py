@@ -16,10 +16,14 @@ any tick and go on with the next call.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from uvms.controller.ppc_kernel import input_layout_kernel, memory_layout_kernel, output_layout_kernel, ppc_kernel
 from uvms.controller.references import REF_COLUMNS
+from uvms.sim.current import advance_current_kernel
 from uvms.sim.plant import plant_step_kernel
 from uvms.sim.sensors import measure_kernel
 
@@ -32,6 +36,21 @@ N_RF = REF_COLUMNS
 # whether the loop stopped on a breach (1)
 CA_T, CA_F_MEAS, CA_EVENTS, CA_WAS_BREACHED, CA_FIRST, CA_STOPPED = range(6)
 N_CA = 6
+
+
+# the parts of a tick in ``cycles`` (columns): the sensors, the law, the log, the plant
+CY_SENSORS, CY_LAW, CY_LOG, CY_PLANT = range(4)
+
+
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's cycle counter (LLVM's readcyclecounter: rdtsc on x86), for ``uvms bench
+    controller``'s split of a tick; converted to seconds against the wall clock by the caller."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
 
 
 @njit(cache=True)
@@ -47,13 +66,14 @@ def closed_loop_kernel(k0, k1, n_samples, ticks_per_control, period_s, carry, x,
                        physics_step_s, per_tick, B_thr, w_thr, thr_min, thr_max, actuated, m, cv,
                        loadcells, nz, corners,
                        sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim,
-                       refs, LX, LC, LFM, LTEL, LTAU, LV, ev_k, ev_t, ev_mem, stop_on_breach, rng):
+                       refs, LX, LC, LFM, LTEL, LTAU, LV, ev_k, ev_t, ev_mem, stop_on_breach, cycles, rng):
     """Ticks k0 .. k1 - 1 of the loop; returns the tick after the last one run (k1, or the tick
     after a breach when ``stop_on_breach``, with ``carry[CA_STOPPED]`` set). Row k of the logs (``LX`` state, ``LC`` contact,
     ``LFM`` measured force, ``LTEL`` telemetry as ``tel_size``, ``LTAU`` effort, ``LV`` the
     current's state) is the loop at the start of tick k, as uvms/loop.py logs it. A breach event
     (a new breach, or one latched by the law's init) records its tick, time and the law's memory
-    in ``ev_k``/``ev_t``/``ev_mem`` (at most their length; counted in ``carry[CA_EVENTS]``)."""
+    in ``ev_k``/``ev_t``/``ev_mem`` (at most their length; counted in ``carry[CA_EVENTS]``).
+    ``cycles`` (n_samples, 4) int64, or (0, 4) for none: each tick's parts in CPU cycles (``CY_*``)."""
     nj = dh.shape[0]
     nv = vidx.shape[0]
     n = nv + nj
@@ -62,7 +82,10 @@ def closed_loop_kernel(k0, k1, n_samples, ticks_per_control, period_s, carry, x,
     S = memory_layout_kernel(n, nj)
     L = m.layout
     t = carry[CA_T]
+    timed = cycles.shape[0] > 0
     for k in range(k0, k1):
+        c0 = _cycles() if timed else 0
+        c1 = c2 = c0
         if k % ticks_per_control == 0:
             if carry[CA_FIRST] != 0.0:  # the first input: measured (and the law initialised) by the caller
                 u = u_first
@@ -88,6 +111,8 @@ def closed_loop_kernel(k0, k1, n_samples, ticks_per_control, period_s, carry, x,
                 u[U.pdot_d:U.pdot_d + 2] = refs[k, RF_PDOT:RF_PDOT + 2]
                 u[U.R_d:U.R_d + 9] = refs[k, RF_RD:RF_RD + 9]
                 u[U.omega_d:U.omega_d + 3] = refs[k, RF_OMEGA:RF_OMEGA + 3]
+            if timed:
+                c1 = _cycles()
             carry[CA_F_MEAS] = u[U.f_meas]
             out, s_new = ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, mem)
             mem[:] = s_new
@@ -108,21 +133,28 @@ def closed_loop_kernel(k0, k1, n_samples, ticks_per_control, period_s, carry, x,
                     ev_mem[i, :] = mem
                 carry[CA_EVENTS] = i + 1
             carry[CA_WAS_BREACHED] = 1.0 if breach else 0.0
+            if timed:
+                c2 = _cycles()
         LX[k, :] = x
         LC[k, :] = contact
         LFM[k] = carry[CA_F_MEAS]
         LTEL[k, :] = tel
         LTAU[k, :] = tau
         LV[k, :] = v_current
+        c3 = _cycles() if timed else 0
         if stop_on_breach and tel[7 + 2 * n] != 0.0:
             carry[CA_T] = t
             carry[CA_STOPPED] = 1.0
             return k + 1
         if k < n_samples - 1:
-            t, x_new, _, _, v_new, c = plant_step_kernel(t, x, tau, physics_step_s, per_tick, B_thr, w_thr,
-                                                         thr_min, thr_max, actuated, m, cv, v_current, rng)
+            t, x_new, _, _, c = plant_step_kernel(t, x, tau, physics_step_s, per_tick, B_thr, w_thr,
+                                                  thr_min, thr_max, actuated, m, cv, v_current)
             x[:] = x_new
             contact[:] = c
-            v_current[:] = v_new
+            v_current[:] = advance_current_kernel(cv, v_current, physics_step_s * per_tick, rng)
+        if timed:
+            c4 = _cycles()
+            cycles[k, CY_SENSORS], cycles[k, CY_LAW] = c1 - c0, c2 - c1
+            cycles[k, CY_LOG], cycles[k, CY_PLANT] = c3 - c2, c4 - c3
     carry[CA_T] = t
     return k1

@@ -56,6 +56,7 @@ def _assert_same(a, b):
 def test_the_compiled_loop_gives_the_python_loops_rows_bit_for_bit(case):
     name, over = CASES[case]
     (a, b), (pa, pb) = _both(name, over)
+    assert a.meta["compiled"] and not b.meta["compiled"]  # each loop ran the body it was asked for
     _assert_same(a, b)
     assert pa == pb and len(pa) >= 1  # progress at the same ticks, with the same breach counts
     if case == "latched at init":
@@ -69,6 +70,7 @@ def test_stopping_on_a_breach_stops_both_loops_at_the_same_row():
     (a, b), _ = _both("paper-sim", {"duration_s": 2.0, "controller.mode": "paper",
                                     "performance.velocity.rho0": 0.01, "controller.breach_action": "hold"},
                       stop_on_breach=True)
+    assert a.meta["compiled"] and not b.meta["compiled"]
     _assert_same(a, b)
     assert a.n_samples == 1  # latched at the first sample
 
@@ -79,5 +81,6 @@ def test_a_run_with_faults_takes_the_python_loop_and_gives_what_it_gave():
     over = {"duration_s": 1.0, "faults": [{"kind": "sensor-bias", "source": "force", "offset": [0.05],
                                            "start_s": 0.3, "duration_s": 0.2}]}
     (a, b), _ = _both("paper-sim", over)
+    assert not a.meta["compiled"] and not b.meta["compiled"]
     _assert_same(a, b)
     assert any(e["kind"] == "fault" for e in a.events)
