@@ -18,14 +18,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from uvms.core.linalg import solve_spd
 from uvms.core.rotations import quat_to_rot_kernel
 
 from .kinematics import _jacobian_kernel
 from .ppc_kernel import (
     CH_ML,
     CH_MU,
-    CH_WROW,
     COS_ORIENT_MIN,
     DV_ILIM,
     DV_K,
@@ -40,7 +38,7 @@ from .ppc_kernel import (
     SC_DT,
     SC_KPOST,
     SC_VCOMP,
-    SPD_REL_TOL,
+    compensation_rates,
     input_layout_kernel,
     rot_filter,
     weighted_least_norm,
@@ -306,25 +304,10 @@ def approach_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, ap, u, ms, zeta_filt
             if okp:
                 zr = zr + zpn
         if ok and sc[SC_VCOMP] > 0 and nv > 0:  # the arm cancels the vehicle's velocity error
-            rv = np.zeros(6)
-            for i in range(6):
-                for a in range(nv):
-                    rv[i] += J[i, a] * (zf[a] - zr[a])
-            Mc = np.zeros((nj, nj))
-            b = np.zeros(nj)
-            for a in range(nj):
-                for c in range(nj):
-                    s = 0.0
-                    for i in range(6):
-                        s += J[i, nv + a] * ch[i, CH_WROW] * J[i, nv + c]
-                    Mc[a, c] = s
-                Mc[a, a] += 1e-9
-                for i in range(6):
-                    b[a] += J[i, nv + a] * (ch[i, CH_WROW] * rv[i])
-            x, oks = solve_spd(Mc, b, SPD_REL_TOL)
-            if oks:
+            dq, okc = compensation_rates(J, zf, zr, ch, nv)
+            if okc:
                 for a in range(nj):
-                    zr[nv + a] -= sc[SC_VCOMP] * x[a]
+                    zr[nv + a] += sc[SC_VCOMP] * dq[a]
             else:
                 ok = False
     tau_ff = np.empty(n)

@@ -223,6 +223,31 @@ def rot_filter(R_f, R_m, a):
 
 
 @nb.njit(cache=True, error_model="numpy")
+def compensation_rates(J, zf, zr, ch, nv):
+    """The vehicle-motion compensation (hardened option, docs/method.md 4.3): the joint rates dq
+    (n_j,) with J_a dq = -J_v (zf_v - zr_v) in the least-squares sense, row weights ch[:, CH_WROW]
+    (the force row first), a 1e-9 ridge; (dq, ok). Kinematics only; the law and the approach add
+    it to their joint rates scaled by their gain."""
+    nj = J.shape[1] - nv
+    rv = np.zeros(6)
+    for i in range(6):
+        for k in range(nv):
+            rv[i] += J[i, k] * (zf[k] - zr[k])
+    A = np.zeros((nj, nj))
+    b = np.zeros(nj)
+    for a_ in range(nj):
+        for c_ in range(nj):
+            acc = 0.0
+            for i in range(6):
+                acc += J[i, nv + a_] * ch[i, CH_WROW] * J[i, nv + c_]
+            A[a_, c_] = acc
+        A[a_, a_] += 1e-9
+        for i in range(6):
+            b[a_] -= J[i, nv + a_] * ch[i, CH_WROW] * rv[i]
+    return solve_spd(A, b, SPD_REL_TOL)
+
+
+@nb.njit(cache=True, error_model="numpy")
 def clip(x, lim):
     if x > lim:
         return lim
@@ -453,22 +478,7 @@ def ppc_kernel(sc, ch, dv, vidx, dh, r_b0, R_b0, R_nt, qlim, u, s):
             # vehicle-motion compensation (hardened option): the arm also cancels the tool motion the
             # vehicle's *measured* velocity error causes, J_a d = -J_v (zeta_v - zeta_r,v), in the
             # least-squares sense with row weights ch[:, CH_WROW] (the force row first); kinematics only
-            rv = np.zeros(6)
-            for i in range(6):
-                for k in range(nv):
-                    rv[i] += J[i, k] * (zf[k] - zr[k])
-            A = np.zeros((nj, nj))
-            b = np.zeros(nj)
-            for a_ in range(nj):
-                for c_ in range(nj):
-                    acc = 0.0
-                    for i in range(6):
-                        acc += J[i, nv + a_] * ch[i, CH_WROW] * J[i, nv + c_]
-                    A[a_, c_] = acc
-                A[a_, a_] += 1e-9
-                for i in range(6):
-                    b[a_] -= J[i, nv + a_] * ch[i, CH_WROW] * rv[i]
-            dq, okc = solve_spd(A, b, SPD_REL_TOL)
+            dq, okc = compensation_rates(J, zf, zr, ch, nv)
             if okc:
                 g_c = sc[SC_VCOMP]
                 for j in range(nj):

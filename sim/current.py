@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from uvms.core.memo import IdentityMemo
+
 CURRENT_MODELS = ("none", "constant", "sine", "gauss-markov")
 
 
@@ -92,14 +94,15 @@ CM_NONE, CM_CONSTANT, CM_SINE, CM_GAUSS_MARKOV = range(4)
 CV_MODEL, CV_MEAN, CV_AMP, CV_PERIOD, CV_STD, CV_TAU = 0, 1, 4, 7, 8, 11
 N_CV = 12
 
-_CURRENT_CACHE: dict[int, tuple] = {}  # id -> (params, packed)
+_PACKED = IdentityMemo()
 
 
 def current_vector(params: CurrentParams) -> np.ndarray:
     """``params`` packed for the kernels below (``CV_*`` offsets)."""
-    hit = _CURRENT_CACHE.get(id(params))
-    if hit is not None and hit[0] is params:
-        return hit[1]
+    return _PACKED(params, _pack)
+
+
+def _pack(params: CurrentParams) -> np.ndarray:
     v = np.empty(N_CV)
     v[CV_MODEL] = CURRENT_MODELS.index(params.model)
     v[CV_MEAN:CV_MEAN + 3] = params.velocity_mps
@@ -108,9 +111,6 @@ def current_vector(params: CurrentParams) -> np.ndarray:
     v[CV_STD:CV_STD + 3] = params.std_mps
     v[CV_TAU] = params.time_constant_s
     v.setflags(write=False)
-    if len(_CURRENT_CACHE) > 256:
-        _CURRENT_CACHE.clear()
-    _CURRENT_CACHE[id(params)] = (params, v)
     return v
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from uvms.core.memo import IdentityMemo
 from uvms.core.rotations import rpy_to_quat
 from uvms.sim.current import (
     CurrentParams,
@@ -171,17 +172,14 @@ class StepConfig:
     faults: FaultPlan = NO_FAULTS
 
 
-_ALLOC_CACHE: dict[int, tuple] = {}  # per model: unit weights, actuated mask (hot path)
+_ALLOC_INPUTS = IdentityMemo()  # per model: unit weights, actuated mask (hot path)
 
 
 def _allocation_inputs(model: PlantModel, weights=None) -> tuple[np.ndarray, np.ndarray]:
     """(weights (N,), actuated mask (6,)) for ``allocate``: unit weights unless given."""
-    cached = _ALLOC_CACHE.get(id(model))
-    if cached is None or cached[2] is not model:
-        cached = (np.ones(model.n_thrusters),
-                  np.ascontiguousarray(model.params.thrusters.actuated_dofs, dtype=float), model)
-        _ALLOC_CACHE[id(model)] = cached
-    return (cached[0] if weights is None else np.ascontiguousarray(weights, dtype=float)), cached[1]
+    ones, actuated = _ALLOC_INPUTS(model, lambda m: (np.ones(m.n_thrusters), np.ascontiguousarray(
+        m.params.thrusters.actuated_dofs, dtype=float)))
+    return (ones if weights is None else np.ascontiguousarray(weights, dtype=float)), actuated
 
 
 def allocate_thrusters(model: PlantModel, tau_body, weights=None) -> np.ndarray:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import numba as nb
 import numpy as np
 
+from uvms.core.memo import IdentityMemo
 from uvms.sim.faults import NO_FAULTS, FaultHold, FaultPlan, fault_measurement
 
 SENSOR_KINDS = ("wrist", "loadcells")
@@ -292,20 +293,18 @@ def initial_sensor_state(
 NZ_REL, NZ_POS, NZ_ATT, NZ_JOINT, NZ_BIAS, NZ_FC, NZ_RANGE, NZ_TRUNC = range(8)
 
 
-_NOISE_CACHE: dict[int, tuple] = {}  # id -> (params, packed): the hot path packs each params once
+_PACKED = IdentityMemo()
 
 
 def noise_vector(params: NoiseParams) -> np.ndarray:
     """``params`` packed for ``measure_kernel`` (``NZ_*`` offsets; its faults are not in it)."""
-    hit = _NOISE_CACHE.get(id(params))
-    if hit is not None and hit[0] is params:
-        return hit[1]
+    return _PACKED(params, _pack_noise)
+
+
+def _pack_noise(params: NoiseParams) -> np.ndarray:
     v = np.array([params.relative_std, params.position_std_m, params.attitude_std_rad, params.joint_std_rad,
                   params.force_bias_N, params.force_lowpass_hz, params.force_range_N, params.truncate_sigma])
     v.setflags(write=False)
-    if len(_NOISE_CACHE) > 256:
-        _NOISE_CACHE.clear()
-    _NOISE_CACHE[id(params)] = (params, v)
     return v
 
 
