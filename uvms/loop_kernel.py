@@ -45,7 +45,9 @@ CY_SENSORS, CY_LAW, CY_LOG, CY_PLANT = range(4)
 @intrinsic
 def _cycles(typingctx):
     """The CPU's cycle counter (LLVM's readcyclecounter: rdtsc on x86), for ``uvms bench
-    controller``'s split of a tick; converted to seconds against the wall clock by the caller."""
+    controller``'s split of a tick; converted to seconds against the wall clock by the caller.
+    Read only when a caller asks for the split (``tick_costs``): on some ARM boards the counter is
+    privileged, and a run that does not ask never executes it."""
     def codegen(context, builder, signature, args):
         fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
                                             "llvm.readcyclecounter")
